@@ -1,0 +1,5 @@
+"""Distribution-network models: the case33bw network, station layout and voltage models."""
+
+from evsafe.grid.stations import PAPER_STATIONS, StationSpec
+
+__all__ = ["PAPER_STATIONS", "StationSpec"]
