@@ -44,6 +44,11 @@ class EVSessions:
         e_max_kwh: highest allowed energy level while connected ``E^max``, kWh (eq. 5).
         eta_ch: charging efficiency ``eta^ch`` in (0, 1] (eq. 4).
         eta_dis: discharging efficiency ``eta^disch`` in (0, 1] (eq. 4).
+        e_requested_kwh: energy the user asked for before any cap, kWh (>= 0; the
+            ACN ``kwh_requested``/``kwh_delivered`` or the generator's draw). Optional:
+            defaults to ``e_target_kwh - e_arrival_kwh`` (nothing capped). Where it exceeds
+            ``e_target_kwh - e_arrival_kwh`` the demand was capped by the stay or the
+            battery window, and the difference is the capped-off energy.
     """
 
     station: np.ndarray
@@ -57,10 +62,14 @@ class EVSessions:
     e_max_kwh: np.ndarray
     eta_ch: np.ndarray
     eta_dis: np.ndarray
+    e_requested_kwh: np.ndarray | None = None
 
     _INT_FIELDS = ("station", "charger", "arrival_step", "departure_step")
 
     def __post_init__(self) -> None:
+        if self.e_requested_kwh is None:
+            requested = np.asarray(self.e_target_kwh, dtype=np.float64) - np.asarray(self.e_arrival_kwh, dtype=np.float64)
+            object.__setattr__(self, "e_requested_kwh", requested)
         n = None
         for f in fields(self):
             dtype = np.int64 if f.name in self._INT_FIELDS else np.float64
@@ -86,6 +95,8 @@ class EVSessions:
             raise ValueError("EVSessions: e_target_kwh must be <= e_max_kwh")
         if np.any(self.e_max_kwh > self.capacity_kwh + 1e-9):
             raise ValueError("EVSessions: e_max_kwh must be <= capacity_kwh")
+        if np.any(self.e_requested_kwh < self.e_target_kwh - self.e_arrival_kwh - 1e-9):
+            raise ValueError("EVSessions: e_requested_kwh must be >= e_target_kwh - e_arrival_kwh")
         for name in ("eta_ch", "eta_dis"):
             eta = getattr(self, name)
             if np.any(eta <= 0) or np.any(eta > 1):

@@ -1,0 +1,343 @@
+"""Reproducible train / test sets of day scenarios, from the embedded default or from files.
+
+Embedded default (:meth:`ScenarioSet.default`, no files, no network): ``n_days`` distinct
+days of the SimBench year 2016 drawn with the seed; each day takes its base-load
+multiplier and PV from SimBench (same calendar day), EV sessions from the ACN-fitted
+:class:`~evsafe.data.session_model.SessionModel` (weekday/weekend of that date), the
+sell price from the AEMO-fitted :class:`~evsafe.data.price_model.WholesalePriceModel`,
+the buy price from the TOU tariff and the trade price as their midpoint.
+
+From files (:meth:`ScenarioSet.from_files`): see its docstring.
+
+The split shuffles the days with the seed and puts ``round(test_fraction * n_days)`` of
+them in ``test`` (at least one when ``test_fraction > 0`` and there are two or more
+days); each split keeps chronological order. Same seed, same scenarios.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from evsafe.data.acn import load_acn_sessions
+from evsafe.data.aemo import load_aemo_prices
+from evsafe.data.assignment import assign_sessions
+from evsafe.data.battery import BatteryConfig
+from evsafe.data.elia import load_elia_solar
+from evsafe.data.price_model import WholesalePriceModel
+from evsafe.data.resample import resample_power_kw, resample_price, steps_per_day
+from evsafe.data.scenario import Scenario
+from evsafe.data.session_model import SessionModel
+from evsafe.data.simbench_profiles import (
+    DEFAULT_PEAK_LOAD_MULTIPLIER,
+    SIMBENCH_DAYS,
+    base_load_multiplier,
+    pv_kw,
+    simbench_date,
+    simbench_day_index,
+)
+from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
+from evsafe.grid.stations import PAPER_STATIONS, StationSpec
+
+#: Default number of days of the embedded default (60 train + 15 test with the default split).
+DEFAULT_N_DAYS = 75
+#: Default share of days held out for testing.
+DEFAULT_TEST_FRACTION = 0.2
+
+# Purposes of the seeded random streams (np.random.default_rng([seed, purpose, ...])).
+_DAYS, _DAY, _SPLIT, _THIN = 0, 1, 2, 3
+
+
+def _validate(stations: Sequence[StationSpec], dt_h: float, test_fraction: float) -> tuple[StationSpec, ...]:
+    stations = tuple(stations)
+    if not stations or not all(isinstance(s, StationSpec) for s in stations):
+        raise ValueError("stations must be a non-empty sequence of StationSpec")
+    steps_per_day(dt_h)
+    if not (0 <= test_fraction < 1):
+        raise ValueError(f"test_fraction must lie in [0, 1), got {test_fraction!r}")
+    return stations
+
+
+def split_indices(n: int, test_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded disjoint split of ``range(n)``; returns sorted ``(train, test)`` index arrays."""
+    n_test = int(round(test_fraction * n))
+    if test_fraction > 0 and n >= 2:
+        n_test = min(max(n_test, 1), n - 1)
+    perm = np.random.default_rng([seed, _SPLIT]).permutation(n)
+    return np.sort(perm[n_test:]), np.sort(perm[:n_test])
+
+
+@dataclass(frozen=True)
+class ScenarioSet:
+    """Train and test day scenarios on one station layout and time step.
+
+    Attributes:
+        train: training days.
+        test: held-out days (disjoint from ``train`` by name).
+        stations: the station layout the scenarios were built for.
+        dt_h: step length of every scenario, hours.
+        source: human-readable provenance (what data, which seed, what was excluded).
+    """
+
+    train: tuple[Scenario, ...]
+    test: tuple[Scenario, ...]
+    stations: tuple[StationSpec, ...]
+    dt_h: float
+    source: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "train", tuple(self.train))
+        object.__setattr__(self, "test", tuple(self.test))
+        object.__setattr__(self, "stations", tuple(self.stations))
+        names = [s.name for s in self.train + self.test]
+        if len(set(names)) != len(names):
+            raise ValueError("ScenarioSet: scenario names must be unique and train/test disjoint")
+        for s in self.train + self.test:
+            if abs(s.dt_h - self.dt_h) > 1e-12:
+                raise ValueError(f"ScenarioSet: scenario {s.name!r} has dt_h {s.dt_h}, expected {self.dt_h}")
+            if s.n_stations != len(self.stations):
+                raise ValueError(f"ScenarioSet: scenario {s.name!r} has {s.n_stations} stations, "
+                                 f"expected {len(self.stations)}")
+
+    def days(self, split: str) -> tuple[Scenario, ...]:
+        """Scenarios of ``split`` (``"train"`` or ``"test"``)."""
+        if split == "train":
+            return self.train
+        if split == "test":
+            return self.test
+        raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+
+    # ------------------------------------------------------------------ embedded default
+    @classmethod
+    def default(
+        cls,
+        seed: int = 0,
+        stations: Sequence[StationSpec] = PAPER_STATIONS,
+        dt_h: float = 0.25,
+        n_days: int = DEFAULT_N_DAYS,
+        test_fraction: float = DEFAULT_TEST_FRACTION,
+        *,
+        peak_load_multiplier: float = DEFAULT_PEAK_LOAD_MULTIPLIER,
+        tariff: TOUTariff | None = None,
+        battery: BatteryConfig | None = None,
+        session_model: SessionModel | None = None,
+        price_model: WholesalePriceModel | None = None,
+    ) -> ScenarioSet:
+        """Embedded default scenarios (no files, no network); see the module docstring.
+
+        Args:
+            seed: seeds the day choice, sessions, prices, arrival energies and the split.
+            stations: station layout.
+            dt_h: step, hours (24 h must be a whole number of steps).
+            n_days: number of distinct SimBench days, 2 ... 366.
+            test_fraction: share of days in ``test``.
+            peak_load_multiplier: base-load multiplier at the SimBench annual peak
+                (default :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER`).
+            tariff, battery, session_model, price_model: overrides of the defaults.
+        """
+        stations = _validate(stations, dt_h, test_fraction)
+        if not isinstance(n_days, (int, np.integer)) or not 1 <= n_days <= SIMBENCH_DAYS:
+            raise ValueError(f"n_days must be an integer in [1, {SIMBENCH_DAYS}], got {n_days!r}")
+        tariff = tariff or TOUTariff()
+        battery = battery or BatteryConfig()
+        session_model = session_model or SessionModel.default()
+        price_model = price_model or WholesalePriceModel.default()
+        buy = tariff.buy_aud_per_kwh(dt_h)
+        pv_kwp = np.array([s.pv_kwp for s in stations])
+        chosen = np.sort(np.random.default_rng([seed, _DAYS]).choice(SIMBENCH_DAYS, size=n_days, replace=False))
+        scenarios = []
+        for d in chosen:
+            d = int(d)
+            date = simbench_date(d)
+            rng = np.random.default_rng([seed, _DAY, d])
+            sell = resample_price(wholesale_aud_per_kwh(price_model.sample_day(rng)), 1.0, dt_h)
+            sessions, away = _generated_sessions(session_model, rng, date.weekday(), stations, dt_h, battery)
+            scenarios.append(Scenario(
+                name=f"default-{date.isoformat()}", dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
+                trade_aud_per_kwh=trade_aud_per_kwh(buy, sell), pv_kw=pv_kw(d, dt_h, pv_kwp),
+                base_load_multiplier=base_load_multiplier(d, dt_h, peak_load_multiplier),
+                sessions=sessions, turned_away=away, weekday=date.weekday(),
+            ))
+        train, test = split_indices(len(scenarios), test_fraction, seed)
+        source = (
+            f"embedded default, seed {seed}: {n_days} SimBench-2016 days (base load peak multiplier "
+            f"{peak_load_multiplier}, PV), sessions from {session_model.meta.get('source', 'session model')} fit "
+            f"{session_model.meta.get('span_local')}, sell price from {price_model.meta.get('source', 'price model')} "
+            f"fit {price_model.meta.get('span_nem_time')}, TOU buy tariff"
+        )
+        return cls(tuple(scenarios[i] for i in train), tuple(scenarios[i] for i in test), stations, dt_h, source)
+
+    # ------------------------------------------------------------------ user files
+    @classmethod
+    def from_files(
+        cls,
+        sessions: str | Path | pd.DataFrame | None = None,
+        prices: str | Path | pd.Series | None = None,
+        solar: str | Path | pd.Series | None = None,
+        seed: int = 0,
+        stations: Sequence[StationSpec] = PAPER_STATIONS,
+        dt_h: float = 0.25,
+        test_fraction: float = DEFAULT_TEST_FRACTION,
+        *,
+        start: dt.date | str | None = None,
+        end: dt.date | str | None = None,
+        peak_load_multiplier: float = DEFAULT_PEAK_LOAD_MULTIPLIER,
+        tariff: TOUTariff | None = None,
+        battery: BatteryConfig | None = None,
+        session_model: SessionModel | None = None,
+        price_model: WholesalePriceModel | None = None,
+    ) -> ScenarioSet:
+        """Scenarios from real files; a source left ``None`` comes from the embedded default.
+
+        Args:
+            sessions: ACN-Data JSON (or the frame of :func:`~evsafe.data.load_acn_sessions`).
+            prices: AEMO price CSV (or the series of :func:`~evsafe.data.load_aemo_prices`).
+            solar: Elia solar CSV (or the series of :func:`~evsafe.data.load_elia_solar`).
+            seed: seeds session thinning/station choice, arrival energies, defaults and the split.
+            stations, dt_h, test_fraction: as in :meth:`default`.
+            start, end: optional inclusive date range of the scenario days.
+
+        Days: one scenario per calendar day of the first given source among sessions,
+        prices, solar: for sessions every local date from the first to the last arrival
+        (days without sessions included), for prices and solar every complete local day
+        (days with missing intervals, and Elia's 23/25-hour DST days, are excluded and
+        listed in ``source``). The other given sources use the same calendar date when
+        they have it, else their complete days in order, cyclically (the samples in
+        ../shared do not overlap in time). Base load is always SimBench (same month and
+        day); PV from SimBench when ``solar`` is None.
+
+        Sessions: every session arriving on the day (local wall-clock time) is kept with
+        probability ``min(1, total chargers / EVSEs in the file)`` so each charger sees
+        the real per-EVSE arrival rate, and goes to a uniformly drawn station; stays past
+        midnight end at midnight. Demand = ``kwh_requested`` where given, else
+        ``kwh_delivered``.
+        """
+        stations = _validate(stations, dt_h, test_fraction)
+        if sessions is None and prices is None and solar is None:
+            raise ValueError("from_files needs at least one of sessions, prices, solar "
+                             "(use ScenarioSet.default() for the embedded default)")
+        tariff = tariff or TOUTariff()
+        battery = battery or BatteryConfig()
+        session_model = session_model or SessionModel.default()
+        price_model = price_model or WholesalePriceModel.default()
+        lo = None if start is None else pd.Timestamp(start).date()
+        hi = None if end is None else pd.Timestamp(end).date()
+        notes: list[str] = []
+
+        frame = None
+        if sessions is not None:
+            frame = sessions if isinstance(sessions, pd.DataFrame) else load_acn_sessions(sessions)
+            notes.append(f"sessions {sessions if not isinstance(sessions, pd.DataFrame) else 'frame'}")
+        price_days: dict[dt.date, np.ndarray] = {}
+        if prices is not None:
+            series = prices if isinstance(prices, pd.Series) else load_aemo_prices(prices)
+            price_days, excluded = _complete_days(series, dt_h, resample_price)
+            price_days = {d: wholesale_aud_per_kwh(v) for d, v in price_days.items()}
+            notes.append(f"prices {series.attrs.get('source', 'series')} ({len(price_days)} complete days"
+                         + (f"; excluded incomplete {excluded}" if excluded else "") + ")")
+            if not price_days:
+                raise ValueError(f"{series.attrs.get('source', 'prices')}: no complete day of prices")
+        solar_days: dict[dt.date, np.ndarray] = {}
+        if solar is not None:
+            series = solar if isinstance(solar, pd.Series) else load_elia_solar(solar)
+            solar_days, excluded = _complete_days(series, dt_h, resample_power_kw)
+            notes.append(f"solar {series.attrs.get('source', 'series')} ({len(solar_days)} complete days"
+                         + (f"; excluded incomplete/DST {excluded}" if excluded else "") + ")")
+            if not solar_days:
+                raise ValueError(f"{series.attrs.get('source', 'solar')}: no complete day of solar data")
+
+        if frame is not None:
+            if frame.empty:
+                raise ValueError("sessions: no charging sessions")
+            first, last = frame["arrival"].min().date(), frame["arrival"].max().date()
+            days = list(pd.date_range(first, last, freq="D").date)
+        elif price_days:
+            days = sorted(price_days)
+        else:
+            days = sorted(solar_days)
+        days = [d for d in days if (lo is None or d >= lo) and (hi is None or d <= hi)]
+        if not days:
+            raise ValueError(f"no scenario day in the requested range {lo} .. {hi}")
+
+        def pick(table: dict[dt.date, np.ndarray], k: int, day: dt.date) -> np.ndarray:
+            if day in table:
+                return table[day]
+            ordered = sorted(table)
+            return table[ordered[k % len(ordered)]]
+
+        if frame is not None:
+            n_evse = int(frame["station_id"].nunique())
+            total_chargers = sum(s.n_chargers for s in stations)
+            keep_prob = min(1.0, total_chargers / n_evse)
+            notes.append(f"session keep probability {keep_prob:.4f} = min(1, {total_chargers} chargers / {n_evse} EVSEs)")
+            local_day = frame["arrival"].dt.date
+            arrival_h = (frame["arrival"].dt.hour + frame["arrival"].dt.minute / 60
+                         + frame["arrival"].dt.second / 3600).to_numpy()
+            stay_h = ((frame["departure"] - frame["arrival"]).dt.total_seconds() / 3600).to_numpy()
+            demand = frame["kwh_requested"].where(frame["kwh_requested"].notna(), frame["kwh_delivered"]).to_numpy()
+        buy = tariff.buy_aud_per_kwh(dt_h)
+        pv_kwp = np.array([s.pv_kwp for s in stations])
+        scenarios = []
+        for k, day in enumerate(days):
+            rng = np.random.default_rng([seed, _THIN, day.toordinal()])
+            sb = simbench_day_index(day)
+            sell = pick(price_days, k, day) if price_days else resample_price(
+                wholesale_aud_per_kwh(price_model.sample_day(rng)), 1.0, dt_h)
+            pv = pick(solar_days, k, day)[:, None] * pv_kwp[None, :] if solar_days else pv_kw(sb, dt_h, pv_kwp)
+            if frame is not None:
+                idx = np.flatnonzero((local_day == day).to_numpy())
+                keep = idx[rng.random(idx.size) < keep_prob]
+                station = rng.integers(len(stations), size=keep.size)
+                ev, away = assign_sessions(arrival_h[keep], stay_h[keep], demand[keep], station, stations,
+                                           dt_h, battery, rng)
+            else:
+                ev, away = _generated_sessions(session_model, rng, day.weekday(), stations, dt_h, battery)
+            scenarios.append(Scenario(
+                name=day.isoformat(), dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
+                trade_aud_per_kwh=trade_aud_per_kwh(buy, sell), pv_kw=pv,
+                base_load_multiplier=base_load_multiplier(sb, dt_h, peak_load_multiplier),
+                sessions=ev, turned_away=away, weekday=day.weekday(),
+            ))
+        train, test = split_indices(len(scenarios), test_fraction, seed)
+        source = f"from files, seed {seed}, {len(days)} days {days[0]} .. {days[-1]}: " + "; ".join(notes)
+        return cls(tuple(scenarios[i] for i in train), tuple(scenarios[i] for i in test), stations, dt_h, source)
+
+
+def _generated_sessions(model: SessionModel, rng: np.random.Generator, weekday: int,
+                        stations: tuple[StationSpec, ...], dt_h: float, battery: BatteryConfig):
+    intensity = model.sample_intensity(rng, weekday)
+    parts = [model.sample(rng, weekday, s.n_chargers, intensity) for s in stations]
+    station = np.concatenate([np.full(p.arrival_h.size, i) for i, p in enumerate(parts)])
+    return assign_sessions(
+        np.concatenate([p.arrival_h for p in parts]), np.concatenate([p.stay_h for p in parts]),
+        np.concatenate([p.demand_kwh for p in parts]), station, stations, dt_h, battery, rng,
+    )
+
+
+def _complete_days(series: pd.Series, dt_h: float, resample) -> tuple[dict[dt.date, np.ndarray], list[str]]:
+    """Split a regular tz-aware series into complete local days resampled to ``dt_h``.
+
+    A day is complete when it has exactly ``24 h / interval`` samples, each one interval
+    after the previous, starting at local midnight (so DST days of 23/25 h are not).
+    """
+    interval_h = float(series.attrs.get("interval_h") or 0.0)
+    if not interval_h > 0:
+        raise ValueError("series needs attrs['interval_h'] > 0 (use the evsafe.data loaders)")
+    per_day = int(round(24.0 / interval_h))
+    out: dict[dt.date, np.ndarray] = {}
+    excluded: list[str] = []
+    step_ns = int(round(interval_h * 3.6e12))
+    for day, s in series.groupby(series.index.date):
+        idx = s.index
+        ok = (len(s) == per_day and idx[0].hour == 0 and idx[0].minute == 0
+              and np.all(np.diff(idx.asi8) == step_ns))
+        if ok:
+            out[day] = resample(s.to_numpy(dtype=np.float64), interval_h, dt_h)
+        else:
+            excluded.append(day.isoformat())
+    return out, excluded
