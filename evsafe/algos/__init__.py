@@ -1,1 +1,36 @@
-"""evsafe.algos"""
+"""evsafe.algos: constrained off-policy RL on Stable-Baselines3 (SAC-Lagrangian) and the penalty baseline.
+
+Public API::
+
+    from evsafe.algos import SACLagrangian, CostEvalCallback, CostPenaltyReward
+"""
+
+from __future__ import annotations
+
+from evsafe.algos.buffers import (
+    CostDictReplayBuffer,
+    CostDictReplayBufferSamples,
+    CostReplayBuffer,
+    CostReplayBufferSamples,
+)
+from evsafe.algos.callbacks import CostEvalCallback
+from evsafe.algos.cost_penalty import CostPenaltyReward
+from evsafe.algos.lagrange import LagrangeConfig, LagrangeMultiplier
+from evsafe.algos.policies import MultiInputPolicy, SACLagrangianPolicy
+from evsafe.algos.sac_lagrangian import SACLagrangian
+from evsafe.algos.toy_cmdp import TradeoffCMDP
+
+__all__ = [
+    "CostDictReplayBuffer",
+    "CostDictReplayBufferSamples",
+    "CostEvalCallback",
+    "CostPenaltyReward",
+    "CostReplayBuffer",
+    "CostReplayBufferSamples",
+    "LagrangeConfig",
+    "LagrangeMultiplier",
+    "MultiInputPolicy",
+    "SACLagrangian",
+    "SACLagrangianPolicy",
+    "TradeoffCMDP",
+]

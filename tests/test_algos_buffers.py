@@ -1,0 +1,203 @@
+"""CostReplayBuffer / CostDictReplayBuffer: costs stay aligned with their transitions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
+
+from evsafe.algos import (
+    CostDictReplayBuffer,
+    CostDictReplayBufferSamples,
+    CostReplayBuffer,
+    CostReplayBufferSamples,
+    SACLagrangian,
+    TradeoffCMDP,
+)
+
+th.set_num_threads(1)
+
+
+class IndexedEnv(gym.Env):
+    """Encodes (env id, step) in obs, reward and cost so that any misalignment is visible.
+
+    obs = [env_id, t], reward = env_id + t / 100, cost = 1000 env_id + t + 0.5 (t = step index before
+    the step; episodes last ``length`` steps, then truncate).
+    """
+
+    def __init__(self, env_id: int, length: int = 7, with_cost: bool = True):
+        self.env_id, self.length, self.with_cost = env_id, length, with_cost
+        self.observation_space = spaces.Box(-1e6, 1e6, shape=(2,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.t = 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([self.env_id, 0], dtype=np.float32), {}
+
+    def step(self, action):
+        t = self.t
+        self.t += 1
+        info = {"cost": 1000.0 * self.env_id + t + 0.5} if self.with_cost else {}
+        obs = np.array([self.env_id, self.t], dtype=np.float32)
+        return obs, self.env_id + t / 100.0, False, self.t >= self.length, info
+
+
+def _expected(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    env_id, t = obs[:, 0], obs[:, 1]
+    return env_id + t / 100.0, 1000.0 * env_id + t + 0.5
+
+
+def test_samples_extend_sb3_fields_in_order():
+    assert CostReplayBufferSamples._fields[: len(ReplayBufferSamples._fields)] == ReplayBufferSamples._fields
+    assert CostReplayBufferSamples._fields[-1] == "costs"
+    assert CostDictReplayBufferSamples._fields[: len(DictReplayBufferSamples._fields)] == DictReplayBufferSamples._fields
+
+
+def test_costs_aligned_after_wrap_around_single_env():
+    env = IndexedEnv(0)
+    buf = CostReplayBuffer(5, env.observation_space, env.action_space, device="cpu")
+    obs, _ = env.reset()
+    for _ in range(8):  # 8 transitions into 5 slots: slots hold steps 5, 6, 7, 3, 4
+        nxt, r, term, trunc, info = env.step(np.zeros(1))
+        buf.add(obs[None], nxt[None], np.zeros((1, 1)), np.array([r]), np.array([term or trunc]), [info])
+        obs = nxt
+    assert buf.full and buf.pos == 3
+    np.testing.assert_allclose(buf.costs[:, 0], [5.5, 6.5, 7.5, 3.5, 4.5])
+    # this manual loop never resets, so t keeps counting: observation t matches cost t + 0.5
+    np.testing.assert_allclose(buf.observations[:, 0, 1], [5, 6, 7, 3, 4])
+    np.testing.assert_allclose(buf.rewards[:, 0], [0.05, 0.06, 0.07, 0.03, 0.04], rtol=1e-6)
+
+
+def test_costs_aligned_with_two_envs_through_sac_lagrangian_rollouts():
+    vec = DummyVecEnv([lambda i=i: IndexedEnv(i) for i in range(2)])
+    model = SACLagrangian("MlpPolicy", vec, cost_limit=1.0, buffer_size=30, learning_starts=10_000, seed=0, device="cpu")
+    model.learn(40)  # 40 steps per env into 15 slots per env: wrapped around twice, no gradient step
+    buf = model.replay_buffer
+    assert isinstance(buf, CostReplayBuffer) and buf.full and buf.n_envs == 2
+    for env_idx in range(2):
+        reward, cost = _expected(buf.observations[:, env_idx, :])
+        np.testing.assert_allclose(buf.rewards[:, env_idx], reward, rtol=1e-6)
+        np.testing.assert_allclose(buf.costs[:, env_idx], cost, rtol=1e-6)
+    batch = buf.sample(256)
+    obs = batch.observations.numpy()
+    reward, cost = _expected(obs)
+    assert set(np.unique(obs[:, 0])) == {0.0, 1.0}  # both envs are sampled
+    np.testing.assert_allclose(batch.rewards.numpy()[:, 0], reward, rtol=1e-6)
+    np.testing.assert_allclose(batch.costs.numpy()[:, 0], cost, rtol=1e-6)
+    # next_observations belong to the same transition: t' = t + 1 unless the episode truncated (then
+    # next obs is the terminal observation, also t + 1); dones are 0 because truncation is a timeout.
+    np.testing.assert_allclose(batch.next_observations.numpy()[:, 1], obs[:, 1] + 1)
+    np.testing.assert_allclose(batch.next_observations.numpy()[:, 0], obs[:, 0])
+    assert float(batch.dones.sum()) == 0.0
+    # per-episode cost sums of the training episodes: sum_{t<7} (1000 i + t + 0.5) for env i
+    assert sorted(set(model.ep_cost_buffer)) == [24.5, 7024.5]
+
+
+def test_optimize_memory_usage_variant_keeps_alignment():
+    env = IndexedEnv(3, length=1000)
+    buf = CostReplayBuffer(
+        6, env.observation_space, env.action_space, device="cpu", optimize_memory_usage=True, handle_timeout_termination=False
+    )
+    obs, _ = env.reset()
+    for _ in range(10):
+        nxt, r, _, _, info = env.step(np.zeros(1))
+        buf.add(obs[None], nxt[None], np.zeros((1, 1)), np.array([r]), np.array([False]), [info])
+        obs = nxt
+    batch = buf.sample(200)
+    reward, cost = _expected(batch.observations.numpy())
+    np.testing.assert_allclose(batch.costs.numpy()[:, 0], cost, rtol=1e-6)
+    np.testing.assert_allclose(batch.rewards.numpy()[:, 0], reward, rtol=1e-6)
+    np.testing.assert_allclose(batch.next_observations.numpy()[:, 1], batch.observations.numpy()[:, 1] + 1)
+
+
+def test_costs_are_not_normalised_with_vec_normalize():
+    vec = VecNormalize(DummyVecEnv([lambda: IndexedEnv(1)]), norm_obs=False, norm_reward=True)
+    buf = CostReplayBuffer(50, vec.observation_space, vec.action_space, device="cpu")
+    obs = vec.reset()
+    for _ in range(20):
+        nxt, r, done, infos = vec.step(np.zeros((1, 1)))
+        buf.add(obs, nxt, np.zeros((1, 1)), vec.get_original_reward(), done, infos)
+        obs = nxt
+    batch = buf.sample(64, env=vec)
+    raw_reward, cost = _expected(batch.observations.numpy())
+    np.testing.assert_allclose(batch.costs.numpy()[:, 0], cost, rtol=1e-6)  # raw
+    assert not np.allclose(batch.rewards.numpy()[:, 0], raw_reward)  # rewards are normalised
+
+
+def test_missing_or_bad_cost_raises_and_leaves_buffer_untouched():
+    env = IndexedEnv(0, with_cost=False)
+    buf = CostReplayBuffer(5, env.observation_space, env.action_space, device="cpu")
+    obs = np.zeros((1, 2), dtype=np.float32)
+    with pytest.raises(ValueError, match=r"info\['cost'\] is missing for env 0"):
+        buf.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    assert buf.pos == 0 and not buf.full
+    with pytest.raises(ValueError, match="not finite"):
+        buf.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"cost": float("nan")}])
+    with pytest.raises(ValueError, match="not a real number"):
+        buf.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"cost": "high"}])
+    custom = CostReplayBuffer(5, env.observation_space, env.action_space, device="cpu", cost_key="vv")
+    with pytest.raises(ValueError, match=r"info\['vv'\] is missing"):
+        custom.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"cost": 1.0}])
+
+
+def test_missing_cost_raises_during_learn():
+    model = SACLagrangian("MlpPolicy", IndexedEnv(0, with_cost=False), cost_limit=1.0, learning_starts=5, seed=0)
+    with pytest.raises(ValueError, match=r"info\['cost'\] is missing"):
+        model.learn(3)
+
+
+def test_n_step_and_her_are_refused():
+    env = TradeoffCMDP()
+    with pytest.raises(ValueError, match="n-step"):
+        CostReplayBuffer(10, env.observation_space, env.action_space, n_steps=3)
+    with pytest.raises(ValueError, match="n-step"):
+        SACLagrangian("MlpPolicy", env, cost_limit=1.0, n_steps=3)
+    with pytest.raises(ValueError, match="does not store costs"):
+        SACLagrangian("MlpPolicy", env, cost_limit=1.0, replay_buffer_class=ReplayBuffer)
+    with pytest.raises(ValueError, match="does not store costs"):
+        SACLagrangian("MlpPolicy", env, cost_limit=1.0, replay_buffer_class=HerReplayBuffer)
+
+
+class DictIndexedEnv(IndexedEnv):
+    def __init__(self, env_id: int):
+        super().__init__(env_id)
+        self.observation_space = spaces.Dict(
+            {"ids": spaces.Box(-1e6, 1e6, shape=(2,), dtype=np.float32), "const": spaces.Box(0, 1, shape=(1,), dtype=np.float32)}
+        )
+
+    def _wrap(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return {"ids": obs, "const": np.ones(1, dtype=np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed)
+        return self._wrap(obs), info
+
+    def step(self, action):
+        obs, r, term, trunc, info = super().step(action)
+        return self._wrap(obs), r, term, trunc, info
+
+
+def test_dict_observation_variant_aligned_and_trains():
+    vec = DummyVecEnv([lambda i=i: DictIndexedEnv(i) for i in range(2)])
+    model = SACLagrangian(
+        "MultiInputPolicy", vec, cost_limit=1.0, buffer_size=20, learning_starts=30, batch_size=16,
+        policy_kwargs=dict(net_arch=[8]), seed=0, device="cpu",
+    )
+    model.learn(40)
+    assert isinstance(model.replay_buffer, CostDictReplayBuffer) and model.replay_buffer.full
+    batch = model.replay_buffer.sample(128)
+    assert isinstance(batch, CostDictReplayBufferSamples)
+    reward, cost = _expected(batch.observations["ids"].numpy())
+    np.testing.assert_allclose(batch.costs.numpy()[:, 0], cost, rtol=1e-6)
+    np.testing.assert_allclose(batch.rewards.numpy()[:, 0], reward, rtol=1e-6)
+    assert model._n_updates > 0 and np.isfinite(model.lagrange_multiplier)
