@@ -123,6 +123,7 @@ class ScenarioSet:
         test_fraction: float = DEFAULT_TEST_FRACTION,
         *,
         peak_load_multiplier: float = DEFAULT_PEAK_LOAD_MULTIPLIER,
+        load_normalisation: str = "daily",
         tariff: TOUTariff | None = None,
         battery: BatteryConfig | None = None,
         session_model: SessionModel | None = None,
@@ -136,8 +137,12 @@ class ScenarioSet:
             dt_h: step, hours (24 h must be a whole number of steps).
             n_days: number of distinct SimBench days, 2 ... 366.
             test_fraction: share of days in ``test``.
-            peak_load_multiplier: base-load multiplier at the SimBench annual peak
-                (default :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER`).
+            peak_load_multiplier: base-load multiplier at the day's peak quarter-hour
+                (default :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER`,
+                calibrated in docs/calibration.md).
+            load_normalisation: ``"daily"`` (each day peaks at ``peak_load_multiplier``) or
+                ``"annual"`` (the SimBench annual peak does), see
+                :func:`~evsafe.data.simbench_profiles.base_load_multiplier`.
             tariff, battery, session_model, price_model: overrides of the defaults.
         """
         stations = _validate(stations, dt_h, test_fraction)
@@ -160,13 +165,13 @@ class ScenarioSet:
             scenarios.append(Scenario(
                 name=f"default-{date.isoformat()}", dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
                 trade_aud_per_kwh=trade_aud_per_kwh(buy, sell), pv_kw=pv_kw(d, dt_h, pv_kwp),
-                base_load_multiplier=base_load_multiplier(d, dt_h, peak_load_multiplier),
+                base_load_multiplier=base_load_multiplier(d, dt_h, peak_load_multiplier, load_normalisation),
                 sessions=sessions, turned_away=away, weekday=date.weekday(),
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
         source = (
             f"embedded default, seed {seed}: {n_days} SimBench-2016 days (base load peak multiplier "
-            f"{peak_load_multiplier}, PV), sessions from {session_model.meta.get('source', 'session model')} fit "
+            f"{peak_load_multiplier}, {load_normalisation} normalisation; PV), sessions from {session_model.meta.get('source', 'session model')} fit "
             f"{session_model.meta.get('span_local')}, sell price from {price_model.meta.get('source', 'price model')} "
             f"fit {price_model.meta.get('span_nem_time')}, TOU buy tariff"
         )
@@ -187,6 +192,7 @@ class ScenarioSet:
         start: dt.date | str | None = None,
         end: dt.date | str | None = None,
         peak_load_multiplier: float = DEFAULT_PEAK_LOAD_MULTIPLIER,
+        load_normalisation: str = "daily",
         tariff: TOUTariff | None = None,
         battery: BatteryConfig | None = None,
         session_model: SessionModel | None = None,
@@ -300,7 +306,7 @@ class ScenarioSet:
             scenarios.append(Scenario(
                 name=day.isoformat(), dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
                 trade_aud_per_kwh=trade_aud_per_kwh(buy, sell), pv_kw=pv,
-                base_load_multiplier=base_load_multiplier(sb, dt_h, peak_load_multiplier),
+                base_load_multiplier=base_load_multiplier(sb, dt_h, peak_load_multiplier, load_normalisation),
                 sessions=ev, turned_away=away, weekday=day.weekday(),
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)

@@ -130,23 +130,39 @@ def simbench_day_index(day: date) -> int:
     return (date(SIMBENCH_YEAR, day.month, day.day) - date(SIMBENCH_YEAR, 1, 1)).days
 
 
-def base_load_multiplier(day_index: int, dt_h: float, peak_multiplier: float) -> np.ndarray:
+#: How :func:`base_load_multiplier` normalises the mix: ``"daily"`` divides each day by its
+#: own peak quarter-hour (every day peaks at the peak multiplier; the intraday shape is
+#: SimBench's), ``"annual"`` by the annual peak (days keep their relative level; most days
+#: then peak far below the multiplier: median daily peak 0.587 of the annual one).
+NORMALISATIONS: tuple[str, ...] = ("daily", "annual")
+
+
+def base_load_multiplier(
+    day_index: int, dt_h: float, peak_multiplier: float, normalisation: str = "daily"
+) -> np.ndarray:
     """Per-step base-load multiplier of one SimBench day.
 
     Args:
         day_index: SimBench day, 0 = 2016-01-01.
         dt_h: step, hours (24 h must be a whole number of steps).
-        peak_multiplier: value of the multiplier at the annual-peak quarter-hour (applied to
-            every case33bw nominal load, P and Q).
+        peak_multiplier: value of the multiplier at the peak quarter-hour (of the day or of
+            the year, see ``normalisation``), applied to every case33bw nominal load (P and Q).
+        normalisation: ``"daily"`` or ``"annual"``, see :data:`NORMALISATIONS`.
 
     Returns:
-        shape ``(24 / dt_h,)``, dimensionless (step mean of the quarter-hour values).
+        shape ``(24 / dt_h,)``, dimensionless (step mean of the quarter-hour values, so the
+        step maximum can be below ``peak_multiplier`` when ``dt_h > 0.25``).
     """
     if not (np.isfinite(peak_multiplier) and peak_multiplier >= 0):
         raise ValueError(f"peak_multiplier must be finite and >= 0, got {peak_multiplier!r}")
+    if normalisation not in NORMALISATIONS:
+        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
     steps_per_day(dt_h)
     simbench_date(day_index)
-    return resample_power_kw(base_load_shape()[day_index] * peak_multiplier, SIMBENCH_DT_H, dt_h)
+    day = base_load_shape()[day_index]
+    if normalisation == "daily":
+        day = day / day.max()
+    return resample_power_kw(day * peak_multiplier, SIMBENCH_DT_H, dt_h)
 
 
 def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
@@ -166,7 +182,10 @@ def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
     return np.maximum(pu, 0.0)[:, None] * np.asarray(pv_kwp, dtype=np.float64)[None, :]
 
 
-#: Default base-load multiplier at the annual-peak quarter-hour of the SimBench mix,
-#: applied to the case33bw nominal loads. Chosen by experiments/calibrate_base_load.py
-#: (pandapower AC); the measured numbers behind it are in docs/calibration.md.
-DEFAULT_PEAK_LOAD_MULTIPLIER = 0.6
+#: Default base-load multiplier at each day's peak quarter-hour (``"daily"`` normalisation),
+#: applied to the case33bw nominal loads (P and Q). Chosen with
+#: experiments/calibrate_base_load.py (pandapower AC, 366 SimBench days): without EVs
+#: 2.15 bus-step violations per day on average (at most 6), with all 20 chargers at
+#: 22 kW from 17:00 to 21:00 17.0 per day, and 14 of 32 buses below 0.95 p.u. at a
+#: day's peak step (2 without EVs). Numbers and alternatives in docs/calibration.md.
+DEFAULT_PEAK_LOAD_MULTIPLIER = 0.60
