@@ -1,0 +1,497 @@
+"""``EVChargingGridEnv``: EV charging stations with PV and V2G on the IEEE 33-bus network.
+
+The CMDP of section III of the paper, with the physics of section II. One episode is one
+scenario day (:class:`evsafe.data.Scenario`); the agent is the DSO that sets every charger's
+power and every station's trading fraction each step.
+
+Timing and accounting conventions (the contract an LP oracle must follow to replay through
+this env and reproduce its cost):
+
+* Step ``t`` (``0 <= t < n_steps``) covers hours ``[t dt, (t + 1) dt)``. The action of step
+  ``t`` holds for the whole step; it is priced at ``buy/sell/trade_aud_per_kwh[t]``, meets
+  ``pv_kw[t]`` and ``base_load_multiplier[t]``, and the voltages returned in ``info`` are the
+  power flow of that step.
+* An EV with ``arrival_step = a`` and ``departure_step = d`` is connected in steps
+  ``a <= t < d`` (``A_{i,t} = 1``); its energy is ``e_arrival_kwh`` at the start of step ``a``.
+  Its eq. (11) penalty ``sigma (E^dem - E)^+`` uses the energy after step ``d - 1`` and is
+  charged in the reward of step ``d - 1`` (the step at whose end it leaves). The contract has
+  ``d <= n_steps``, so an EV still connected at the end of the day is assessed in the last
+  step; no EV escapes assessment. The episode then ends with ``terminated=True`` (the day is
+  over, nothing is left to bootstrap); ``truncated`` is always ``False``.
+* Actions: ``a[:n_chargers]`` (charger order: station-major, see
+  :func:`evsafe.envs.schedule.charger_offsets`) map to requested power ``a P^ch`` (``a >= 0``)
+  or ``a P^disch`` (``a < 0``) in kW, so an EV never charges and discharges at once (eqs.
+  1-3). The request is projected onto the feasible interval of eqs. (1)-(5) (0 kW where no EV
+  is connected; energy kept in ``[E^min, E^max]``); ``info["clipped_kw"]`` reports
+  ``sum |requested - applied|``. ``a[n_chargers:]`` are the stations' trading actions, mapped
+  to fractions ``f = (a + 1) / 2`` in ``[0, 1]`` (values outside ``[-1, 1]`` are clipped and the
+  excess reported in ``info["trade_action_clipped"]``); matching rule in
+  :func:`evsafe.envs.physics.match_trades_kw`.
+* Station balance: ``net_kw = sum(charger kW) - pv_kw`` (PV is always used, never
+  curtailed); after trading, the residual deficit is bought at the buy price and the residual
+  surplus sold at the sell price (even when the sell price is negative).
+* Reward = ``-(energy_cost + degradation_cost + unmet_penalty)``, the step's terms of eq. (12),
+  in AUD. Trade payments cancel between stations and are not in the reward (they are in
+  ``info["station_cost_aud"]``).
+* Safety cost ``info["cost"] = beta VVN + (1 - beta) VVA`` (eqs. 13-15) over all buses, from the
+  voltages of this step's power flow.
+* Network: bus consumption = case33bw nominal load (P and Q) x ``base_load_multiplier[t]``
+  plus each station's ``net_kw`` on its bus at unity power factor (EVs and PV draw no
+  reactive power). Trading does not change any bus injection.
+
+Observation (float32, shape ``(3 n_chargers + n_stations + 2 + n_bus + 1,)``, in this order;
+slices in :attr:`EVChargingGridEnv.obs_slices`):
+
+1. per charger ``i`` (``3 i .. 3 i + 2``): connected ``A_{i,t}`` (0/1); remaining demand
+   ``E^r = (E^dem - E)^+ / E^cap`` (fraction of the battery, 0 when empty); remaining time
+   ``T^r = (d - t) / n_steps`` (fraction of the day, 0 when empty);
+2. per station: ``pv_kw[t] / pv_kwp`` (0 for a station without PV);
+3. buy price, sell price at step t, AUD/kWh divided by ``price_scale_aud_per_kwh``;
+4. per bus: ``(v - (V_upper + V_lower)/2) / ((V_upper - V_lower)/2)`` (-1 at V_lower, +1 at
+   V_upper) for the voltages after the previous step's power flow; at ``reset`` the power
+   flow of step 0 with every charger idle;
+5. time of day ``t / n_steps``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from evsafe.data.scenario import Scenario
+from evsafe.envs import physics
+from evsafe.envs.schedule import ChargerSchedule, build_charger_schedule, charger_offsets
+from evsafe.grid.network import RadialNetwork, case33bw
+from evsafe.grid.stations import StationSpec
+from evsafe.grid.voltage import VOLTAGE_MODELS, VoltageModel, make_voltage_model
+
+
+@dataclass(frozen=True)
+class EVChargingGridConfig:
+    """Configuration of :class:`EVChargingGridEnv` (every field can be passed to
+    ``gymnasium.make("evsafe/EVChargingGrid-v0", **fields)``).
+
+    Attributes:
+        stations: station layout; ``None`` = the scenario set's layout (the paper's 4 stations
+            at buses 8, 12, 22, 30 for the embedded default). Dicts are accepted and turned
+            into :class:`StationSpec`.
+        voltage_model: ``"lindistflow"`` (eq. 10), ``"ac"`` (lightsim2grid) or ``"pandapower"``.
+        v_lower: lower voltage limit ``V_lower``, p.u.
+        v_upper: upper voltage limit ``V_upper``, p.u.
+        beta: VVN / VVA trade-off weight of eq. (15), in ``[0, 1]``.
+        sigma: unmet-demand penalty coefficient of eq. (11), AUD/kWh. Default 1.0 AUD/kWh,
+            chosen (the paper gives no value) at about 3x the default TOU peak rate
+            (0.3403 AUD/kWh, :class:`evsafe.data.tariffs.TOUTariff`), so that delivering the
+            demand is always cheaper than the penalty at retail prices.
+        kappa_batt: battery price ``kappa^batt`` of eq. (12), AUD per battery. Default 12,000
+            AUD, an assumption: a 60 kWh pack (the default EV battery,
+            :class:`evsafe.data.battery.BatteryConfig`) at about 200 AUD/kWh (BloombergNEF's
+            2023 average pack price, 139 USD/kWh, at about 0.66 USD/AUD), rounded down.
+        cycle_life: ``L^cyc`` of eq. (6), full equivalent cycles; default 3,000 (assumed,
+            typical Li-ion EV cycle life). With the defaults, eq. (6) costs
+            0.5 x 12,000 / (60 x 3,000) = 0.033 AUD per kWh of battery throughput.
+        scenario_seed: seed of the scenario set (day generation and train/test split).
+        dt_h: step length for the default / file scenario set, hours.
+        sessions_path, prices_path, solar_path: data files for ``ScenarioSet.from_files``;
+            all ``None`` = the embedded default ``ScenarioSet.default``.
+        n_days, test_fraction: passed to the scenario-set builder when not ``None``.
+        price_scale_aud_per_kwh: observation scale for prices, AUD/kWh (> 0).
+        ac_tol_pu: Newton-Raphson tolerance of the ``"ac"`` model, p.u. power mismatch.
+    """
+
+    stations: tuple[StationSpec, ...] | None = None
+    voltage_model: str = "lindistflow"
+    v_lower: float = 0.95
+    v_upper: float = 1.05
+    beta: float = 0.5
+    sigma: float = 1.0
+    kappa_batt: float = 12_000.0
+    cycle_life: float = 3_000.0
+    scenario_seed: int = 0
+    dt_h: float = 0.25
+    sessions_path: str | None = None
+    prices_path: str | None = None
+    solar_path: str | None = None
+    n_days: int | None = None
+    test_fraction: float | None = None
+    price_scale_aud_per_kwh: float = 1.0
+    ac_tol_pu: float = 1e-10
+
+    def __post_init__(self) -> None:
+        if self.stations is not None:
+            stations = tuple(StationSpec(**s) if isinstance(s, dict) else s for s in self.stations)
+            if not stations:
+                raise ValueError("EVChargingGridConfig.stations must not be empty")
+            for k, s in enumerate(stations):
+                if not isinstance(s, StationSpec):
+                    raise ValueError(f"EVChargingGridConfig.stations[{k}] must be a StationSpec, got {s!r}")
+            object.__setattr__(self, "stations", stations)
+        if self.voltage_model not in VOLTAGE_MODELS:
+            raise ValueError(
+                f"EVChargingGridConfig.voltage_model must be one of {VOLTAGE_MODELS}, got {self.voltage_model!r}"
+            )
+        for name in ("v_lower", "v_upper", "beta", "sigma", "kappa_batt", "cycle_life", "dt_h",
+                     "price_scale_aud_per_kwh", "ac_tol_pu"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"EVChargingGridConfig.{name} must be a finite number, got {value!r}")
+        if not 0.0 < self.v_lower < self.v_upper:
+            raise ValueError(
+                f"EVChargingGridConfig.v_lower must satisfy 0 < v_lower < v_upper, got "
+                f"v_lower={self.v_lower!r}, v_upper={self.v_upper!r}"
+            )
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"EVChargingGridConfig.beta must lie in [0, 1], got {self.beta!r}")
+        for name in ("sigma", "kappa_batt"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"EVChargingGridConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        for name in ("cycle_life", "dt_h", "price_scale_aud_per_kwh", "ac_tol_pu"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"EVChargingGridConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if isinstance(self.scenario_seed, bool) or not isinstance(self.scenario_seed, (int, np.integer)):
+            raise ValueError(f"EVChargingGridConfig.scenario_seed must be an int, got {self.scenario_seed!r}")
+
+    def replace(self, **changes: Any) -> EVChargingGridConfig:
+        """A copy with ``changes`` applied; unknown names raise ``ValueError`` naming them."""
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"EVChargingGridConfig has no field(s) {unknown}; known: {sorted(known)}")
+        return dataclasses.replace(self, **changes)
+
+
+class _ScenarioList:
+    """Train = test = the given scenarios (used when a plain ``Scenario`` or sequence is passed)."""
+
+    def __init__(self, scenarios: Sequence[Scenario]) -> None:
+        self._days = tuple(scenarios)
+        self.stations = None
+        self.source = "user scenarios"
+
+    def days(self, split: str) -> tuple[Scenario, ...]:
+        if split not in ("train", "test"):
+            raise ValueError(f"split must be 'train' or 'test', got {split!r}")
+        return self._days
+
+
+def _default_scenarios(config: EVChargingGridConfig, stations: tuple[StationSpec, ...]):
+    from evsafe.data.scenario_set import ScenarioSet  # lazy: the data layer builds on demand
+
+    extra = {k: getattr(config, k) for k in ("n_days", "test_fraction") if getattr(config, k) is not None}
+    paths = (config.sessions_path, config.prices_path, config.solar_path)
+    if any(p is not None for p in paths):
+        return ScenarioSet.from_files(
+            sessions=config.sessions_path, prices=config.prices_path, solar=config.solar_path,
+            seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, **extra,
+        )
+    return ScenarioSet.default(seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, **extra)
+
+
+#: Observation bounds (see ``EVChargingGridEnv.observation_space``): PV per unit of kWp, and
+#: |price| in AUD/kWh. A day outside them is rejected at ``reset`` with a ValueError.
+OBS_PV_BOUND = 10.0
+OBS_PRICE_BOUND_AUD_PER_KWH = 1000.0
+
+
+class EVChargingGridEnv(gym.Env):
+    """EV charging stations on the IEEE 33-bus network (see the module docstring for the
+    observation, action, reward, cost and the timing conventions).
+
+    Args:
+        config: the configuration; fields can also be given as keyword arguments, which
+            override ``config``'s.
+        scenarios: a ``ScenarioSet`` (anything with ``days(split)`` and ``stations``), a single
+            :class:`Scenario`, or a sequence of them (then train = test = that list). ``None``:
+            ``ScenarioSet.default(seed=config.scenario_seed)`` (or ``from_files`` when paths are set).
+        network: the radial network; case33bw when ``None``.
+        render_mode: unused (no rendering); only ``None`` is accepted.
+        **kwargs: :class:`EVChargingGridConfig` fields.
+
+    Raises:
+        ValueError: a bad config field (named), a station bus not in the network, stations that
+            differ from the scenario set's, or scenarios that do not fit the stations.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        config: EVChargingGridConfig | None = None,
+        scenarios: Any = None,
+        network: RadialNetwork | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__()
+        if render_mode is not None:
+            raise ValueError(f"render_mode: EVChargingGridEnv does not render, got {render_mode!r}")
+        config = (config or EVChargingGridConfig()).replace(**kwargs) if kwargs else (config or EVChargingGridConfig())
+        self.config = config
+        self.network = network or RadialNetwork.from_pandapower(case33bw())
+
+        if isinstance(scenarios, Scenario):
+            scenarios = _ScenarioList([scenarios])
+        elif isinstance(scenarios, (list, tuple)):
+            if not scenarios or not all(isinstance(s, Scenario) for s in scenarios):
+                raise ValueError("scenarios: a sequence must be a non-empty list of Scenario")
+            scenarios = _ScenarioList(scenarios)
+        set_stations = getattr(scenarios, "stations", None) if scenarios is not None else None
+        if config.stations is not None:
+            stations = config.stations
+            if set_stations is not None and tuple(set_stations) != stations:
+                raise ValueError(
+                    f"EVChargingGridConfig.stations {stations} differ from the scenario set's "
+                    f"stations {tuple(set_stations)}"
+                )
+        elif set_stations is not None:
+            stations = tuple(set_stations)
+        else:
+            from evsafe.grid.stations import PAPER_STATIONS
+
+            stations = PAPER_STATIONS
+        self.network.check_station_buses(stations, field="EVChargingGridConfig.stations")
+        self.stations: tuple[StationSpec, ...] = stations
+        self.scenarios = scenarios if scenarios is not None else _default_scenarios(config, stations)
+        for split in ("train", "test"):
+            if not self.scenarios.days(split):
+                raise ValueError(f"scenarios: the {split!r} split has no days")
+
+        self.voltage_model: VoltageModel = make_voltage_model(
+            config.voltage_model, self.network, **({"tol_pu": config.ac_tol_pu} if config.voltage_model == "ac" else {})
+        )
+
+        # --- constant per-charger / per-station arrays (allocated once) ---------------------
+        self.n_stations = len(stations)
+        self.n_chargers = int(sum(s.n_chargers for s in stations))
+        self.n_bus = self.network.n_bus
+        self.charger_station = np.repeat(np.arange(self.n_stations), [s.n_chargers for s in stations])
+        self.charger_offsets = charger_offsets(stations)
+        self._charge_kw = np.array([stations[s].charge_kw for s in self.charger_station], dtype=float)
+        self._discharge_kw = np.array([stations[s].discharge_kw for s in self.charger_station], dtype=float)
+        self._pv_kwp = np.array([s.pv_kwp for s in stations], dtype=float)
+        self._pv_inv = np.divide(1.0, self._pv_kwp, out=np.zeros_like(self._pv_kwp), where=self._pv_kwp > 0)
+        # station -> charger summation and bus <- station placement matrices
+        self._station_of_charger = np.zeros((self.n_stations, self.n_chargers))
+        self._station_of_charger[self.charger_station, np.arange(self.n_chargers)] = 1.0
+        self._bus_of_station = np.zeros((self.n_bus, self.n_stations))
+        self._bus_of_station[[s.bus for s in stations], np.arange(self.n_stations)] = 1.0
+        self._base_p_kw = np.array(self.network.base_p_kw, dtype=float)
+        self._base_q_kvar = np.array(self.network.base_q_kvar, dtype=float)
+        self._v_mid = 0.5 * (config.v_upper + config.v_lower)
+        self._v_half_inv = 2.0 / (config.v_upper - config.v_lower)
+
+        # --- spaces -------------------------------------------------------------------------
+        n_ch, n_st, n_bus = self.n_chargers, self.n_stations, self.n_bus
+        self.obs_slices: dict[str, slice] = {}
+        pos = 0
+        for name, size in (("chargers", 3 * n_ch), ("pv", n_st), ("prices", 2), ("voltages", n_bus), ("time", 1)):
+            self.obs_slices[name] = slice(pos, pos + size)
+            pos += size
+        # finite bounds that hold for every admissible day (checked in reset, never clipped):
+        # PV up to 10x the station's kWp, |price| up to OBS_PRICE_BOUND_AUD_PER_KWH (the AEMO
+        # market price cap is 17.5 AUD/kWh), voltages in [0, 2] p.u.
+        sl = self.obs_slices
+        low = np.zeros(pos, dtype=np.float32)
+        high = np.ones(pos, dtype=np.float32)
+        high[sl["pv"]] = OBS_PV_BOUND
+        price_bound = OBS_PRICE_BOUND_AUD_PER_KWH / config.price_scale_aud_per_kwh
+        low[sl["prices"]], high[sl["prices"]] = -price_bound, price_bound
+        low[sl["voltages"]] = (0.0 - self._v_mid) * self._v_half_inv
+        high[sl["voltages"]] = (2.0 - self._v_mid) * self._v_half_inv
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n_ch + n_st,), dtype=np.float32)
+        self._obs = np.zeros(pos, dtype=np.float32)
+        self._obs_chargers = self._obs[self.obs_slices["chargers"]].reshape(n_ch, 3)
+
+        # episode state (set by reset)
+        self.scenario: Scenario | None = None
+        self.schedule: ChargerSchedule | None = None
+        self.split = "train"
+        self.day_index = -1
+        self.t = 0
+        self.energy_kwh = np.zeros(n_ch)
+        self.voltages_pu = np.full(n_bus, self.network.v0_pu)
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start a day. ``options``: ``{"split": "train" | "test", "day": i}``; without ``"day"``
+        a day of the split is drawn with the env's RNG (``np_random``)."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"split", "day"}
+        if unknown:
+            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'split', 'day')")
+        split = options.get("split", "train")
+        days = self.scenarios.days(split)
+        if "day" in options:
+            day = options["day"]
+            if isinstance(day, bool) or not isinstance(day, (int, np.integer)) or not 0 <= day < len(days):
+                raise ValueError(f"reset options: day must be an int in [0, {len(days)}) for split {split!r}, got {day!r}")
+            day = int(day)
+        else:
+            day = int(self.np_random.integers(len(days)))
+        scenario = days[day]
+        self._load_day(scenario)
+        self.split, self.day_index = split, day
+        self.voltage_model.reset()
+        # voltages "after the previous step" at the start: step 0 with every charger idle
+        self.voltages_pu = self._power_flow(-self._pv[0], 0)
+        return self._observation(), {"day": scenario.name, "day_index": day, "split": split,
+                                     "voltages": self.voltages_pu.copy()}
+
+    def _load_day(self, scenario: Scenario) -> None:
+        if scenario.n_stations != self.n_stations:
+            raise ValueError(
+                f"Scenario {scenario.name!r} has {scenario.n_stations} stations, the env has {self.n_stations}"
+            )
+        for name in ("buy_aud_per_kwh", "sell_aud_per_kwh"):
+            if np.abs(getattr(scenario, name)).max() > OBS_PRICE_BOUND_AUD_PER_KWH:
+                raise ValueError(
+                    f"Scenario {scenario.name!r}: {name} exceeds the observation bound of "
+                    f"{OBS_PRICE_BOUND_AUD_PER_KWH} AUD/kWh in magnitude"
+                )
+        if np.any(scenario.pv_kw * self._pv_inv > OBS_PV_BOUND) or np.any(scenario.pv_kw[:, self._pv_kwp == 0] > 0):
+            raise ValueError(
+                f"Scenario {scenario.name!r}: pv_kw exceeds {OBS_PV_BOUND} x the station's pv_kwp "
+                f"(or a station with pv_kwp = 0 has PV)"
+            )
+        self.scenario = scenario
+        self.schedule = build_charger_schedule(scenario, self.stations)
+        self.dt_h = float(scenario.dt_h)
+        self.n_steps = scenario.n_steps
+        self._inv_n_steps = 1.0 / self.n_steps
+        self._buy = scenario.buy_aud_per_kwh
+        self._sell = scenario.sell_aud_per_kwh
+        self._trade = scenario.trade_aud_per_kwh
+        self._pv = scenario.pv_kw
+        self._mult = scenario.base_load_multiplier
+        self.t = 0
+        sch = self.schedule
+        self.energy_kwh = np.where(sch.arriving[0], sch.e_arrival_kwh[0], 0.0)
+
+    def _power_flow(self, station_net_kw: np.ndarray, t: int) -> np.ndarray:
+        """Bus voltages, p.u., for the stations' net power at step ``t`` (base load x multiplier)."""
+        m = self._mult[t]
+        p_bus = self._base_p_kw * m + self._bus_of_station @ station_net_kw
+        return self.voltage_model.voltages(p_bus, self._base_q_kvar * m)
+
+    def _observation(self) -> np.ndarray:
+        t = self.t
+        sch = self.schedule
+        te = min(t, self.n_steps - 1)  # exogenous rows at the terminal observation: last step's
+        oc = self._obs_chargers
+        conn = sch.connected[t]
+        oc[:, 0] = conn
+        oc[:, 1] = np.maximum(sch.e_target_kwh[t] - self.energy_kwh, 0.0) * conn / sch.capacity_kwh[t]
+        oc[:, 2] = (sch.departure_step[t] - t) * self._inv_n_steps
+        obs = self._obs
+        s = self.obs_slices
+        obs[s["pv"]] = self._pv[te] * self._pv_inv
+        scale = 1.0 / self.config.price_scale_aud_per_kwh
+        obs[s["prices"]] = (self._buy[te] * scale, self._sell[te] * scale)
+        obs[s["voltages"]] = (self.voltages_pu - self._v_mid) * self._v_half_inv
+        obs[s["time"]] = t * self._inv_n_steps
+        return obs.copy()
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, action: np.ndarray):
+        if self.schedule is None:
+            raise RuntimeError("EVChargingGridEnv.step called before reset")
+        if self.t >= self.n_steps:
+            raise RuntimeError("EVChargingGridEnv.step called after the day ended; call reset")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape[0] != self.n_chargers + self.n_stations:
+            raise ValueError(
+                f"action must have {self.n_chargers + self.n_stations} entries "
+                f"({self.n_chargers} chargers + {self.n_stations} stations), got shape {np.shape(action)}"
+            )
+        if not np.isfinite(a).all():
+            raise ValueError(f"action contains non-finite values at indices {np.flatnonzero(~np.isfinite(a)).tolist()}")
+        cfg, sch, t, dt = self.config, self.schedule, self.t, self.dt_h
+        a_ch, a_tr = a[: self.n_chargers], a[self.n_chargers:]
+        e = self.energy_kwh
+        eta_ch, eta_dis = sch.eta_ch[t], sch.eta_dis[t]
+
+        # eqs. (1)-(3): one signed action per charger -> charge or discharge, never both
+        p_req = physics.action_to_power_kw(a_ch, self._charge_kw, self._discharge_kw)
+        # eqs. (1), (2), (5): project onto what the connected EV can take this step
+        lower, upper = physics.feasible_power_bounds_kw(
+            e, sch.e_min_kwh[t], sch.e_max_kwh[t], eta_ch, eta_dis, sch.connected[t],
+            self._charge_kw, self._discharge_kw, dt,
+        )
+        p_kw, clipped_kw = physics.project_power_kw(p_req, lower, upper)
+        # eq. (4): battery energy
+        delta_e = physics.battery_energy_change_kwh(p_kw, eta_ch, eta_dis, dt)
+        e_new = e + delta_e
+        # eq. (6) x kappa_batt: cycle-ageing cost
+        degradation = physics.degradation_cost_aud(delta_e, sch.capacity_kwh[t], cfg.kappa_batt, cfg.cycle_life)
+
+        # station balance, trading, grid exchange
+        pv_kw = self._pv[t]
+        ev_kw = self._station_of_charger @ p_kw
+        net_kw = ev_kw - pv_kw
+        fraction = 0.5 * (a_tr + 1.0)
+        fraction_clipped = np.clip(fraction, 0.0, 1.0)
+        trade_action_clipped = float(np.abs(fraction - fraction_clipped).sum())
+        trade_kw, matched_kw = physics.match_trades_kw(net_kw, fraction_clipped)
+        import_kw, export_kw = physics.grid_exchange_kw(net_kw, trade_kw)
+        buy, sell = float(self._buy[t]), float(self._sell[t])
+        energy_cost = physics.energy_cost_aud(import_kw, export_kw, buy, sell, dt)  # eq. (12)
+
+        # eq. (11): EVs that leave at the end of this step
+        departing = sch.departing[t]
+        unmet_kwh = physics.unmet_demand_kwh(sch.e_target_kwh[t], e_new, departing)
+        unmet_penalty = cfg.sigma * unmet_kwh
+
+        # network: eq. (10) or exact AC; safety cost eqs. (13)-(15)
+        v = self._power_flow(net_kw, t)
+        vvn = physics.voltage_violation_number(v, cfg.v_lower, cfg.v_upper)
+        vva = physics.voltage_violation_amount(v, cfg.v_lower, cfg.v_upper)
+        cost = physics.safety_cost(vvn, vva, cfg.beta)
+
+        reward = -(energy_cost + degradation + unmet_penalty)
+        info = {
+            "cost": cost,
+            "vvn": vvn,
+            "vva": vva,
+            "energy_cost": energy_cost,
+            "degradation_cost": degradation,
+            "unmet_kwh": unmet_kwh,
+            "unmet_penalty": unmet_penalty,
+            "trade_kwh": matched_kw * dt,
+            "trade_kw": trade_kw,
+            "grid_import_kw": import_kw,
+            "grid_export_kw": export_kw,
+            "pv_kw": np.array(pv_kw),
+            "ev_kw": ev_kw,
+            "station_net_kw": net_kw,
+            "station_cost_aud": physics.station_costs_aud(
+                import_kw, export_kw, trade_kw, buy, sell, float(self._trade[t]), dt
+            ),
+            "charger_kw": p_kw,
+            "ev_energy_kwh": e_new * sch.connected[t],
+            "departing": departing.copy(),
+            "clipped_kw": float(clipped_kw.sum()),
+            "clipped_kw_per_charger": clipped_kw,
+            "trade_action_clipped": trade_action_clipped,
+            "voltages": v,
+            "buy_aud_per_kwh": buy,
+            "sell_aud_per_kwh": sell,
+            "trade_aud_per_kwh": float(self._trade[t]),
+            "step": t,
+        }
+
+        # advance: departures leave, arrivals of the next step plug in
+        t += 1
+        self.t = t
+        self.energy_kwh = np.where(sch.arriving[t], sch.e_arrival_kwh[t], e_new * (1.0 - departing))
+        self.voltages_pu = v
+        terminated = t >= self.n_steps
+        return self._observation(), float(reward), terminated, False, info

@@ -1,0 +1,177 @@
+"""Per-step physics and accounting of the charging stations, as small pure functions.
+
+Each function is one equation (or one documented rule) of section II of the paper and works
+on numpy arrays over chargers or stations; :class:`evsafe.envs.ev_charging_grid.EVChargingGridEnv`
+calls them top to bottom in ``step``. Sign conventions: charger power ``p_kw`` is positive
+when charging the EV (grid-to-vehicle) and negative when discharging (vehicle-to-grid); a
+station's net power ``net_kw = sum of its charger powers - its PV`` is positive when it
+consumes (deficit) and negative when it exports (surplus). Energies in kWh, powers in kW,
+time in hours, money in AUD.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def action_to_power_kw(action: np.ndarray, charge_kw: np.ndarray, discharge_kw: np.ndarray) -> np.ndarray:
+    """Requested charger power from the charger actions (eqs. 1-3: exclusivity by construction).
+
+    A single signed action per charger means an EV can never charge and discharge at once
+    (the binary ``z_{i,t}`` of eqs. 1-3 is the sign of the action):
+    ``a >= 0 -> p = a * P^ch`` (charging), ``a < 0 -> p = a * P^disch`` (discharging).
+
+    Args:
+        action: charger actions, nominally in ``[-1, 1]``, shape ``(n_ch,)``.
+        charge_kw: ``P^ch`` per charger, kW, shape ``(n_ch,)``.
+        discharge_kw: ``P^disch`` per charger, kW, shape ``(n_ch,)``.
+
+    Returns:
+        requested power per charger, kW (+ charge / - discharge), shape ``(n_ch,)``.
+    """
+    return action * np.where(action >= 0.0, charge_kw, discharge_kw)
+
+
+def feasible_power_bounds_kw(
+    e_kwh: np.ndarray,
+    e_min_kwh: np.ndarray,
+    e_max_kwh: np.ndarray,
+    eta_ch: np.ndarray,
+    eta_dis: np.ndarray,
+    connected: np.ndarray,
+    charge_kw: np.ndarray,
+    discharge_kw: np.ndarray,
+    dt_h: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The interval of charger powers that keeps eqs. (1)-(5) satisfied for one step.
+
+    Upper bound: ``min(P^ch, (E^max - E) / (eta^ch dt))`` (eq. 1 and eq. 5 through eq. 4);
+    lower bound: ``-min(P^disch, (E - E^min) eta^disch / dt)`` (eq. 2 and eq. 5). A charger with
+    no EV (``A_{i,t} = 0``) can only draw 0 kW (eq. 5 with ``A = 0``).
+
+    Returns:
+        ``(lower_kw, upper_kw)``, each shape ``(n_ch,)``, with ``lower_kw <= 0 <= upper_kw``.
+    """
+    upper = np.minimum(charge_kw, (e_max_kwh - e_kwh) / (eta_ch * dt_h))
+    lower = np.minimum(discharge_kw, (e_kwh - e_min_kwh) * eta_dis / dt_h)
+    upper = np.maximum(upper, 0.0) * connected
+    lower = -np.maximum(lower, 0.0) * connected
+    return lower, upper
+
+
+def project_power_kw(
+    requested_kw: np.ndarray, lower_kw: np.ndarray, upper_kw: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest feasible charger power (Euclidean projection onto the box) and how much was removed.
+
+    Returns:
+        ``(p_kw, clipped_kw)``: feasible power per charger and ``|requested - feasible|``, kW.
+    """
+    p = np.minimum(np.maximum(requested_kw, lower_kw), upper_kw)
+    return p, np.abs(requested_kw - p)
+
+
+def battery_energy_change_kwh(
+    p_kw: np.ndarray, eta_ch: np.ndarray, eta_dis: np.ndarray, dt_h: float
+) -> np.ndarray:
+    """``E_{i,t} - E_{i,t-1} = p^ch eta^ch dt - p^disch dt / eta^disch`` (eq. 4), kWh per charger."""
+    return np.where(p_kw >= 0.0, p_kw * eta_ch, p_kw / eta_dis) * dt_h
+
+
+def degradation_cost_aud(
+    delta_e_kwh: np.ndarray, capacity_kwh: np.ndarray, kappa_batt_aud: float, cycle_life: float
+) -> float:
+    """Battery cycle-ageing cost of one step (eq. 6 times ``kappa^batt``, summed over chargers).
+
+    ``AGE_{i,t} = 0.5 |p^ch eta^ch dt - p^disch dt / eta^disch| / (E^cap L^cyc)`` and the cost is
+    ``sum_i AGE_{i,t} kappa^batt`` (eq. 12, first term). ``delta_e_kwh`` is eq. 4's energy change.
+    """
+    return float(kappa_batt_aud * 0.5 * np.sum(np.abs(delta_e_kwh) / capacity_kwh) / cycle_life)
+
+
+def unmet_demand_kwh(e_target_kwh: np.ndarray, e_kwh: np.ndarray, departing: np.ndarray) -> float:
+    """Shortfall ``sum_i (E^dem_i - E_{i,dep_i})^+`` of the EVs that leave now (eq. 11 / sigma), kWh."""
+    return float(np.sum(np.maximum(e_target_kwh - e_kwh, 0.0) * departing))
+
+
+def match_trades_kw(net_kw: np.ndarray, trade_fraction: np.ndarray) -> tuple[np.ndarray, float]:
+    """Inter-station energy trading: the matching rule.
+
+    Every station offers the fraction ``f_s in [0, 1]`` of its surplus (``net_kw < 0``) for
+    sale, or bids for ``f_s`` of its deficit (``net_kw > 0``). The matched volume is
+    ``M = min(total offered, total bid)``; the short side is filled completely and the long side
+    pro rata to its offers/bids (every seller sells ``offer_s M / total offered``, every buyer
+    buys ``bid_s M / total bid``). Trades settle at the midpoint price (see
+    :func:`station_costs_aud`); they are financial transfers between stations and do not change
+    any bus injection (each station's net power stays on its own bus).
+
+    Args:
+        net_kw: net power per station, kW (+ deficit / - surplus), shape ``(n_st,)``.
+        trade_fraction: ``f_s`` per station, in ``[0, 1]``, shape ``(n_st,)``.
+
+    Returns:
+        ``(trade_kw, matched_kw)``: power bought from other stations per station
+        (+ bought / - sold, sums to 0), and the matched volume ``M`` in kW.
+    """
+    offer = trade_fraction * np.maximum(-net_kw, 0.0)
+    bid = trade_fraction * np.maximum(net_kw, 0.0)
+    total_offer = float(offer.sum())
+    total_bid = float(bid.sum())
+    matched = min(total_offer, total_bid)
+    if matched <= 0.0:
+        return np.zeros_like(net_kw), 0.0
+    return bid * (matched / total_bid) - offer * (matched / total_offer), matched
+
+
+def grid_exchange_kw(net_kw: np.ndarray, trade_kw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What each station buys from / sells to the grid after trading (station energy balance).
+
+    Balance per station: ``EV power - PV = net_kw = trade_kw + import_kw - export_kw`` with
+    ``import_kw, export_kw >= 0`` and never both.
+
+    Returns:
+        ``(import_kw, export_kw)`` per station, kW.
+    """
+    residual = net_kw - trade_kw
+    return np.maximum(residual, 0.0), np.maximum(-residual, 0.0)
+
+
+def energy_cost_aud(
+    import_kw: np.ndarray, export_kw: np.ndarray, buy_aud_per_kwh: float, sell_aud_per_kwh: float, dt_h: float
+) -> float:
+    """Energy term of eq. (12) for one step:
+    ``sum_n (p^G2V_n kappa^buy - (p^V2G_n + p^PVG_n) kappa^sell) dt`` with ``p^G2V`` the grid
+    import and ``p^V2G + p^PVG`` the grid export of each station. Inter-station trade payments
+    cancel in this system cost (paper, after eq. 12)."""
+    return float((import_kw.sum() * buy_aud_per_kwh - export_kw.sum() * sell_aud_per_kwh) * dt_h)
+
+
+def station_costs_aud(
+    import_kw: np.ndarray,
+    export_kw: np.ndarray,
+    trade_kw: np.ndarray,
+    buy_aud_per_kwh: float,
+    sell_aud_per_kwh: float,
+    trade_aud_per_kwh: float,
+    dt_h: float,
+) -> np.ndarray:
+    """Each station's own energy bill for one step, AUD, shape ``(n_st,)``: grid import at the
+    buy price, minus grid export at the sell price, plus trades at the trading price. Sums to
+    :func:`energy_cost_aud` because ``sum(trade_kw) == 0``."""
+    return (import_kw * buy_aud_per_kwh - export_kw * sell_aud_per_kwh + trade_kw * trade_aud_per_kwh) * dt_h
+
+
+def voltage_violation_number(v_pu: np.ndarray, v_lower: float, v_upper: float) -> int:
+    """VVN, eq. (13): number of buses with ``v > V_upper`` plus number with ``v < V_lower``
+    (the paper's ``1(|v| > V_lower)`` is a typo for ``1(|v| < V_lower)``)."""
+    return int(np.count_nonzero(v_pu > v_upper) + np.count_nonzero(v_pu < v_lower))
+
+
+def voltage_violation_amount(v_pu: np.ndarray, v_lower: float, v_upper: float) -> float:
+    """VVA, eq. (14): ``sum_n max(0, v_n - V_upper) + max(0, V_lower - v_n)``, p.u."""
+    return float(np.sum(np.maximum(v_pu - v_upper, 0.0) + np.maximum(v_lower - v_pu, 0.0)))
+
+
+def safety_cost(vvn: float, vva: float, beta: float) -> float:
+    """Auxiliary CMDP cost, eq. (15): ``c_t = beta c_{t,n} + (1 - beta) c_{t,a}``."""
+    return beta * vvn + (1.0 - beta) * vva
