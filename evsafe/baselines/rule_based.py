@@ -1,0 +1,89 @@
+"""A transparent rule-based charging heuristic (no learning, no forecast).
+
+Per charger with an EV, every step, in this order:
+
+1. **Must charge.** The power the EV needs now so that charging at full power in every
+   remaining step still meets its target: ``p_must = max(0, need - (L - 1) P^ch eta^ch dt) / (eta^ch dt)``
+   with ``need = E^dem - E`` (kWh) and ``L`` the steps left before it leaves.
+2. **Cheap or free energy.** Full power when the retail price is at its daily minimum
+   (off-peak) or when the station's PV covers it: the station's PV is shared among its EVs
+   that still need energy, and each takes at least its share.
+3. **V2G at the peak.** When the retail price is at its daily maximum and the EV holds more
+   than it needs to finish with full-power charging later (``need + P^disch dt / eta^disch <=
+   (L - 1) P^ch eta^ch dt``, i.e. it can still meet its demand), it discharges at full power.
+4. **Voltage back-off.** When the station bus voltage of the previous step is below
+   ``V_lower + margin_pu`` the charging power is cut to ``p_must`` (no optional charging);
+   below ``V_lower`` an EV that can spare energy discharges instead.
+
+Trading: every station offers its whole surplus / deficit (fraction 1) when retail >= wholesale,
+else nothing (then trading only loses money).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+class RuleBasedPolicy:
+    """The heuristic of the module docstring.
+
+    Args:
+        margin_pu: voltage head-room above ``V_lower`` below which optional charging stops, p.u.
+    """
+
+    def __init__(self, margin_pu: float = 0.01):
+        if not np.isfinite(margin_pu) or margin_pu < 0:
+            raise ValueError(f"rule_based: margin_pu must be >= 0, got {margin_pu!r}")
+        self.margin_pu = margin_pu
+
+    def begin_day(self, env: Any) -> None:
+        self._env = env
+        counts = [s.n_chargers for s in env.stations]
+        self._station = np.repeat(np.arange(len(env.stations)), counts)
+        self._charge_kw = np.repeat([s.charge_kw for s in env.stations], counts).astype(float)
+        self._discharge_kw = np.repeat([s.discharge_kw for s in env.stations], counts).astype(float)
+        self._bus = np.array([env.stations[s].bus for s in self._station])
+        buy = env.scenario.buy_aud_per_kwh
+        self._off_peak = np.isclose(buy, buy.min())
+        self._peak = np.isclose(buy, buy.max()) & ~self._off_peak
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        env = self._env
+        t, sch, dt = env.t, env.schedule, env.scenario.dt_h
+        conn = sch.connected[t] > 0
+        e = env.energy_kwh
+        need = np.maximum(sch.e_target_kwh[t] - e, 0.0) * conn
+        steps_left = np.maximum(sch.departure_step[t] - t, 1)
+        p_max, d_max = self._charge_kw, self._discharge_kw
+        eta_ch, eta_dis = sch.eta_ch[t], sch.eta_dis[t]
+        later_kwh = (steps_left - 1) * p_max * eta_ch * dt  # what full-power charging can add after this step
+
+        p_must = np.minimum(np.maximum(need - later_kwh, 0.0) / (eta_ch * dt), p_max)  # rule 1
+        # rule 2: PV share of each EV that needs energy, and off-peak full power
+        wants = conn & (need > 0)
+        n_wanting = np.bincount(self._station[wants], minlength=len(env.stations))
+        pv = env.scenario.pv_kw[t]
+        pv_share = np.where(wants, pv[self._station] / np.maximum(n_wanting[self._station], 1), 0.0)
+        p = np.maximum(p_must, np.minimum(pv_share, p_max))
+        if self._off_peak[t]:
+            p = np.where(wants, p_max, p)
+        # rule 3: V2G at the price peak while the demand can still be met
+        spare = conn & (need + d_max * dt / eta_dis <= later_kwh)
+        if self._peak[t]:
+            p = np.where(spare, -d_max, p)
+        # rule 4: voltage back-off at the station bus (previous step's power flow)
+        v_bus = env.voltages_pu[self._bus]
+        low = v_bus < env.config.v_lower + self.margin_pu
+        p = np.where(low & (p > p_must), p_must, p)
+        p = np.where((v_bus < env.config.v_lower) & spare, -d_max, p)
+
+        a_ch = np.where(p >= 0, p / np.where(p_max > 0, p_max, 1.0), p / np.where(d_max > 0, d_max, 1.0)) * conn
+        trade = 1.0 if env.scenario.buy_aud_per_kwh[t] >= env.scenario.sell_aud_per_kwh[t] else -1.0
+        return np.concatenate([np.clip(a_ch, -1.0, 1.0), np.full(len(env.stations), trade)])
+
+
+def rule_based(margin_pu: float = 0.01) -> RuleBasedPolicy:
+    """The rule-based reference policy (see :class:`RuleBasedPolicy`)."""
+    return RuleBasedPolicy(margin_pu=margin_pu)

@@ -1,0 +1,312 @@
+"""Evaluation: run a policy over every test day and report the paper's Table I metrics.
+
+:func:`evaluate` runs any policy over the days of a split (same days, same order for every
+policy) and returns an :class:`EvaluationResult`: one row per day plus a summary. Metrics
+per day, all summed from the env's ``info`` (so every policy is scored by the same code):
+
+``cost_aud``
+    the eq. (12) objective: energy cost + battery degradation + unmet-demand penalty, AUD
+    (``= -reward_aud``); the oracle's cost is a lower bound of this number.
+``energy_cost_aud``, ``degradation_cost_aud``, ``unmet_penalty_aud``
+    its three terms, AUD.
+``unfinished_kwh``
+    UD of Table I: demand not met at departure, kWh (eq. 11 / sigma).
+``vvn``, ``vva_pu``
+    VVN and VVA of Table I (eqs. 13-14) summed over buses and steps (count; p.u.).
+``safety_cost``
+    sum of ``info["cost"]`` (eq. 15 with the env's beta).
+``reward_aud``
+    sum of rewards, AUD.
+``bought_kwh``, ``sold_kwh``, ``traded_kwh``
+    energy bought from / sold to the grid, and matched between stations, kWh.
+``pv_kwh``, ``pv_used_kwh``
+    PV generated, and PV consumed by the station's own chargers in the same step
+    (``sum min(PV, EV charging power) dt``), kWh.
+``clipped_kwh``
+    requested charger energy the env removed to keep eqs. (1)-(5) feasible, kWh.
+``turned_away``
+    EVs of the day that found no free charger (not controllable, reported for context).
+
+A policy can be an SB3 model (deterministic ``predict``), any callable ``obs -> action``, a
+precomputed action schedule (array ``(n_days, n_steps, n_actions)``), or a
+:class:`DayPolicy` (an object with ``begin_day(env)`` and ``act(obs)``, e.g. the reference
+policies of :mod:`evsafe.baselines`, which may read the env's state).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import pandas as pd
+
+#: Day-row metric columns, in report order.
+DAY_METRICS: tuple[str, ...] = (
+    "cost_aud", "energy_cost_aud", "degradation_cost_aud", "unmet_penalty_aud", "unfinished_kwh",
+    "vvn", "vva_pu", "safety_cost", "reward_aud", "bought_kwh", "sold_kwh", "traded_kwh",
+    "pv_kwh", "pv_used_kwh", "clipped_kwh", "turned_away",
+)
+
+
+@runtime_checkable
+class DayPolicy(Protocol):
+    """A policy told which day it plays (reference policies may plan the whole day)."""
+
+    def begin_day(self, env: Any) -> None:
+        """Called after every ``reset``; ``env`` is the unwrapped :class:`EVChargingGridEnv`."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action of the current step, shape ``(n_chargers + n_stations,)``."""
+
+
+@dataclass
+class EvaluationResult:
+    """Per-day metrics of one policy.
+
+    Attributes:
+        days: one row per evaluated day (index: position in the split), columns ``day`` (name)
+            and :data:`DAY_METRICS`.
+        steps: per-step traces (``record_steps=True``), else ``None``: one row per (day, step)
+            with prices, per-station PV / net power / grid exchange (kW) and VVN, VVA, cost.
+        voltages: bus voltages (p.u.) per day and step, shape ``(n_days, n_steps, n_bus)``,
+            when ``record_steps=True``.
+        voltage_model: the voltage model the metrics were computed under.
+    """
+
+    days: pd.DataFrame
+    voltage_model: str
+    steps: pd.DataFrame | None = None
+    voltages: np.ndarray | None = None
+
+    @property
+    def totals(self) -> pd.Series:
+        """Metrics summed over the evaluated days (the Table I numbers)."""
+        return self.days[list(DAY_METRICS)].sum()
+
+    @property
+    def summary(self) -> pd.DataFrame:
+        """Rows ``total``, ``mean`` and ``std`` (sample std over days) of every metric."""
+        d = self.days[list(DAY_METRICS)]
+        return pd.DataFrame({"total": d.sum(), "mean": d.mean(), "std": d.std(ddof=1) if len(d) > 1 else 0.0}).T
+
+    def to_markdown(self, name: str = "policy") -> str:
+        """Table I layout for this policy (totals over the days)."""
+        t = self.totals
+        return ("| Policy | Cost (AUD) | UD (kWh) | VVN | VVA (p.u.) | Days | Voltage model |\n"
+                "|---|---|---|---|---|---|---|\n"
+                f"| {name} | {t['cost_aud']:.1f} | {t['unfinished_kwh']:.1f} | {t['vvn']:.0f} | "
+                f"{t['vva_pu']:.3f} | {len(self.days)} | {self.voltage_model} |")
+
+    def write(self, out_dir: str | Path, name: str = "policy") -> Path:
+        """Write ``days.csv``, ``summary.csv`` and ``table.md`` (and ``steps.csv``) into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        self.days.to_csv(out / "days.csv", index_label="day_index")
+        self.summary.to_csv(out / "summary.csv", index_label="statistic")
+        (out / "table.md").write_text(self.to_markdown(name) + "\n")
+        if self.steps is not None:
+            self.steps.to_csv(out / "steps.csv", index=False)
+        if self.voltages is not None:
+            np.save(out / "voltages.npy", self.voltages)
+        return out
+
+
+def _as_day_policy(policy: Any, n_days: int) -> DayPolicy:
+    if isinstance(policy, DayPolicy):
+        return policy
+    if hasattr(policy, "predict"):
+        return _PredictPolicy(policy)
+    if isinstance(policy, np.ndarray):
+        if policy.ndim != 3 or policy.shape[0] != n_days:
+            raise ValueError(f"policy: an action schedule must have shape (n_days={n_days}, n_steps, n_actions), "
+                             f"got {policy.shape}")
+        return _SchedulePolicy(policy)
+    if callable(policy):
+        return _CallablePolicy(policy)
+    raise ValueError(f"policy: expected an SB3 model, a callable, an action schedule or a DayPolicy, "
+                     f"got {type(policy).__name__}")
+
+
+class _PredictPolicy:
+    def __init__(self, model: Any):
+        self.model = model
+
+    def begin_day(self, env: Any) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(obs, deterministic=True)
+        return action
+
+
+class _CallablePolicy:
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray]):
+        self.fn = fn
+
+    def begin_day(self, env: Any) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.fn(obs)
+
+
+class _SchedulePolicy:
+    def __init__(self, schedule: np.ndarray):
+        self.schedule = schedule
+        self._day = -1
+        self._env = None
+
+    def begin_day(self, env: Any) -> None:
+        self._day += 1
+        self._env = env
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.schedule[self._day, self._env.t]
+
+
+def make_eval_env(scenarios: Any = None, voltage_model: str | None = None, **env_kwargs: Any):
+    """An :class:`EVChargingGridEnv` for evaluation (``voltage_model`` overrides the config's)."""
+    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+
+    if voltage_model is not None:
+        env_kwargs["voltage_model"] = voltage_model
+    return EVChargingGridEnv(scenarios=scenarios, **env_kwargs)
+
+
+def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_model: str | None = None,
+             days: Sequence[int] | None = None, record_steps: bool = False, env: Any = None,
+             **env_kwargs: Any) -> EvaluationResult:
+    """Run ``policy`` over the days of ``split`` in order and collect the metrics.
+
+    Args:
+        policy: SB3 model, callable ``obs -> action``, action schedule, or :class:`DayPolicy`.
+        scenarios: a :class:`~evsafe.data.ScenarioSet` (``None``: the env's default).
+        split: ``"test"`` (default) or ``"train"``.
+        voltage_model: evaluate under this voltage model (e.g. ``"ac"`` for a policy trained on
+            ``"lindistflow"``); ``None`` keeps the env config's.
+        days: positions in the split (default: all, in order).
+        record_steps: also keep per-step traces and voltages (for plots).
+        env: an existing env to evaluate in (then ``scenarios``/``env_kwargs`` are not used).
+        **env_kwargs: :class:`~evsafe.envs.EVChargingGridConfig` fields.
+    """
+    env = env if env is not None else make_eval_env(scenarios, voltage_model, **env_kwargs)
+    base = env.unwrapped
+    all_days = base.scenarios.days(split)
+    day_list = list(range(len(all_days))) if days is None else list(days)
+    pol = _as_day_policy(policy, len(day_list))
+    rows, step_rows, volts = [], [], []
+    for day in day_list:
+        obs, _ = env.reset(options={"split": split, "day": day})
+        pol.begin_day(base)
+        scenario = base.scenario
+        dt = scenario.dt_h
+        acc = dict.fromkeys(DAY_METRICS, 0.0)
+        day_volts = []
+        done = False
+        while not done:
+            action = np.asarray(pol.act(obs), dtype=np.float64)
+            obs, reward, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+            raw_reward = float(info.get("raw_reward", reward))
+            acc["reward_aud"] += raw_reward
+            acc["energy_cost_aud"] += info["energy_cost"]
+            acc["degradation_cost_aud"] += info["degradation_cost"]
+            acc["unmet_penalty_aud"] += info["unmet_penalty"]
+            acc["unfinished_kwh"] += info["unmet_kwh"]
+            acc["vvn"] += info["vvn"]
+            acc["vva_pu"] += info["vva"]
+            acc["safety_cost"] += info["cost"]
+            acc["bought_kwh"] += float(np.sum(info["grid_import_kw"])) * dt
+            acc["sold_kwh"] += float(np.sum(info["grid_export_kw"])) * dt
+            acc["traded_kwh"] += info["trade_kwh"]
+            pv = np.asarray(info["pv_kw"])
+            acc["pv_kwh"] += float(pv.sum()) * dt
+            acc["pv_used_kwh"] += float(np.minimum(pv, np.maximum(info["ev_kw"], 0.0)).sum()) * dt
+            acc["clipped_kwh"] += info["clipped_kw"] * dt
+            if record_steps:
+                step_rows.append(_step_row(day, info, dt))
+                day_volts.append(np.asarray(info["voltages"], dtype=float))
+        acc["cost_aud"] = acc["energy_cost_aud"] + acc["degradation_cost_aud"] + acc["unmet_penalty_aud"]
+        acc["turned_away"] = float(len(scenario.turned_away))
+        rows.append({"day": scenario.name, **acc})
+        if record_steps:
+            volts.append(np.stack(day_volts))
+    frame = pd.DataFrame(rows, index=pd.Index(day_list, name="day_index"))
+    model_name = base.config.voltage_model
+    return EvaluationResult(
+        days=frame, voltage_model=model_name,
+        steps=pd.DataFrame(step_rows) if record_steps else None,
+        voltages=np.stack(volts) if record_steps else None,
+    )
+
+
+def _step_row(day: int, info: dict[str, Any], dt: float) -> dict[str, Any]:
+    row: dict[str, Any] = {"day_index": day, "step": int(info["step"]), "hour": info["step"] * dt,
+                           "buy_aud_per_kwh": info["buy_aud_per_kwh"], "sell_aud_per_kwh": info["sell_aud_per_kwh"],
+                           "vvn": info["vvn"], "vva_pu": info["vva"], "cost": info["cost"]}
+    for key in ("pv_kw", "ev_kw", "station_net_kw", "grid_import_kw", "grid_export_kw", "trade_kw"):
+        for s, value in enumerate(np.asarray(info[key], dtype=float)):
+            row[f"{key}_s{s}"] = value
+    return row
+
+
+# --- run folders and reference policies (used by the CLI and the sweep) ------------------------
+
+def evaluate_run(run: str | Path, voltage_model: str | None = None, out_dir: str | Path | None = None,
+                 record_steps: bool = False) -> tuple[EvaluationResult, Path]:
+    """Evaluate the final model of a run folder on all its test days; writes the tables."""
+    from evsafe.training.config import load_config
+    from evsafe.training.run import build_scenarios, load_model
+
+    path = Path(run)
+    run_dir = path if path.is_dir() else path.parent
+    if not (run_dir / "config.yaml").exists():
+        raise ValueError(f"{run} is not an evsafe run folder (no config.yaml)")
+    config = load_config(run_dir / "config.yaml")
+    model = load_model(path)
+    scenarios = build_scenarios(config)
+    env_kwargs = _env_kwargs(config)
+    result = evaluate(model, scenarios, voltage_model=voltage_model, record_steps=record_steps, **env_kwargs)
+    out = Path(out_dir) if out_dir is not None else run_dir / "evaluation" / result.voltage_model
+    result.write(out, name=config.algo)
+    return result, out
+
+
+def _env_kwargs(config) -> dict[str, Any]:
+    from evsafe.training.run import _stations
+
+    kwargs = {k: v for k, v in config.env.items() if k != "stations"}
+    stations = _stations(config)
+    if stations is not None:
+        kwargs["stations"] = stations
+    return kwargs
+
+
+def baseline_policy(name: str):
+    """The reference policy called ``name``: uncontrolled, rule_based, oracle, oracle_unconstrained."""
+    from evsafe import baselines
+
+    factories = {
+        "uncontrolled": baselines.uncontrolled,
+        "rule_based": baselines.rule_based,
+        "oracle": baselines.oracle,
+        "oracle_unconstrained": lambda: baselines.oracle(voltage_limits=False),
+    }
+    if name not in factories:
+        raise ValueError(f"unknown reference policy {name!r}; choose one of {', '.join(factories)}")
+    return factories[name]()
+
+
+def evaluate_baseline(name: str, config, voltage_model: str | None = None, out_dir: str | Path | None = None,
+                      record_steps: bool = False) -> EvaluationResult:
+    """Evaluate a reference policy on the test days of ``config``'s scenarios; writes the tables."""
+    from evsafe.training.run import build_scenarios
+
+    result = evaluate(baseline_policy(name), build_scenarios(config), voltage_model=voltage_model,
+                      record_steps=record_steps, **_env_kwargs(config))
+    if out_dir is not None:
+        result.write(out_dir, name=name)
+    return result

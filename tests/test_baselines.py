@@ -1,0 +1,152 @@
+"""Reference policies: the oracle LP against analytic optima, bounds between policies, failures."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from evsafe.baselines import oracle, rule_based, uncontrolled
+from evsafe.baselines.oracle_lp import OracleError, oracle_problem_from_env, solve_oracle_day
+from evsafe.data import EVSessions, Scenario
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+from evsafe.evaluation import evaluate
+from evsafe.grid import StationSpec
+
+N = 96
+DT = 0.25
+KAPPA, LCYC, CAP = 12_000.0, 3_000.0, 60.0
+# degradation of 1 kWh into or out of the battery (eq. 6 x kappa): 0.5 kappa / (E_cap L_cyc)
+DEGR_PER_KWH = 0.5 * KAPPA / (CAP * LCYC)
+
+
+def one_ev_day(buy, sell, pv_kw=0.0, arrival=32, departure=48, e_arr=10.0, e_target=30.0, eta=0.9):
+    buy = np.broadcast_to(np.asarray(buy, float), (N,)).copy()
+    sell = np.broadcast_to(np.asarray(sell, float), (N,)).copy()
+    sessions = EVSessions(
+        station=[0], charger=[0], arrival_step=[arrival], departure_step=[departure],
+        e_arrival_kwh=[e_arr], e_target_kwh=[e_target], capacity_kwh=[CAP], e_min_kwh=[0.0],
+        e_max_kwh=[CAP], eta_ch=[eta], eta_dis=[eta],
+    )
+    return Scenario("hand", DT, buy, sell, 0.5 * (buy + sell), np.full((N, 1), pv_kw), np.full(N, 0.3),
+                    sessions, EVSessions.empty())
+
+
+def one_ev_env(scenario, **kw):
+    station = (StationSpec(bus=8, n_chargers=1, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),)
+    return EVChargingGridEnv(scenarios=[scenario], stations=station, kappa_batt=KAPPA, cycle_life=LCYC, **kw)
+
+
+@pytest.mark.parametrize("sigma", [1.0, 0.2])
+def test_oracle_one_ev_flat_prices_matches_analytic_optimum(sigma):
+    # Flat buy 0.30 AUD/kWh, sell 0.05: no arbitrage, so the optimum either delivers the 20 kWh
+    # need at buy / eta + degradation per kWh stored, or pays sigma per kWh short, whichever is less.
+    env = one_ev_env(one_ev_day(0.30, 0.05), sigma=sigma)
+    pol = oracle(voltage_limits=False)
+    result = evaluate(pol, env=env, split="test")
+    per_kwh = min(0.30 / 0.9 + DEGR_PER_KWH, sigma)
+    assert pol.schedules[0].objective_aud == pytest.approx(20.0 * per_kwh, rel=1e-6)
+    assert result.totals["cost_aud"] == pytest.approx(20.0 * per_kwh, rel=1e-6)
+
+
+def test_oracle_charges_in_the_cheap_window():
+    # Cheap 0.10 in steps 40..43 (4 steps x 22 kW x 0.25 h x 0.9 = 19.8 kWh stored), 0.40 otherwise:
+    # the optimum stores 19.8 kWh cheaply and 0.2 kWh at 0.40.
+    buy = np.full(N, 0.40)
+    buy[40:44] = 0.10
+    env = one_ev_env(one_ev_day(buy, 0.0), sigma=5.0)
+    pol = oracle(voltage_limits=False)
+    evaluate(pol, env=env)
+    expected = 19.8 * (0.10 / 0.9 + DEGR_PER_KWH) + 0.2 * (0.40 / 0.9 + DEGR_PER_KWH)
+    assert pol.schedules[0].objective_aud == pytest.approx(expected, rel=1e-6)
+
+
+def test_relaxed_exclusivity_is_enforced_when_burning_energy_pays():
+    # Negative wholesale price and a PV surplus: charging and discharging at once would burn the
+    # surplus; the oracle must add binaries and still replay through the env (which cannot do both).
+    env = one_ev_env(one_ev_day(0.30, -0.50, pv_kw=13.0, arrival=0, departure=N, e_arr=30.0, e_target=30.0),
+                     sigma=1.0)
+    pol = oracle(voltage_limits=False)
+    result = evaluate(pol, env=env)
+    sched = pol.schedules[0]
+    assert sched.binaries > 0
+    assert result.totals["cost_aud"] == pytest.approx(sched.objective_aud, rel=1e-6, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def default_results():
+    from evsafe.data import ScenarioSet
+
+    scenarios = ScenarioSet.default(seed=0)
+    days = list(range(4))
+    orc = oracle()
+    res = {
+        "uncontrolled": evaluate(uncontrolled(), scenarios, days=days),
+        "rule_based": evaluate(rule_based(), scenarios, days=days),
+        "oracle": evaluate(orc, scenarios, days=days),
+        "floor": evaluate(oracle(voltage_limits=False), scenarios, days=days),
+    }
+    return res, orc
+
+
+def test_oracle_bounds_and_replay(default_results):
+    res, orc = default_results
+    cost = {k: r.totals["cost_aud"] for k, r in res.items()}
+    assert cost["oracle"] <= cost["rule_based"] + 1e-6
+    assert cost["floor"] <= cost["uncontrolled"] + 1e-6
+    assert cost["floor"] <= cost["oracle"] + 1e-6
+    # the replay through the env reproduces every day's LP objective
+    for sched, (_, row) in zip(orc.schedules, res["oracle"].days.iterrows(), strict=True):
+        assert row["cost_aud"] == pytest.approx(sched.objective_aud, rel=1e-6)
+        if sched.voltage_slack_pu == 0.0:
+            assert row["vvn"] == 0  # meets the LinDistFlow limits whenever feasible
+
+
+def test_uncontrolled_violates_and_rule_based_violates_less(default_results):
+    res, _ = default_results
+    unc, rule = res["uncontrolled"].totals, res["rule_based"].totals
+    assert unc["unfinished_kwh"] <= 0.01 * unc["bought_kwh"]
+    assert unc["vvn"] > 0
+    assert rule["vvn"] < unc["vvn"]
+    assert rule["vva_pu"] < unc["vva_pu"]
+
+
+def test_oracle_reports_solver_failure(monkeypatch):
+    env = one_ev_env(one_ev_day(0.30, 0.05))
+    env.reset(options={"split": "test", "day": 0})
+    problem = oracle_problem_from_env(env)
+
+    def fail(self, *args, **kwargs):
+        raise cp.error.SolverError("boom")
+
+    monkeypatch.setattr(cp.Problem, "solve", fail)
+    with pytest.raises(OracleError, match="HiGHS failed on scenario 'hand'"):
+        solve_oracle_day(env.scenario, problem)
+
+
+def test_oracle_reports_infeasible_status(monkeypatch):
+    env = one_ev_env(one_ev_day(0.30, 0.05))
+    env.reset(options={"split": "test", "day": 0})
+    problem = oracle_problem_from_env(env)
+
+    def infeasible(self, *args, **kwargs):
+        self._status = cp.INFEASIBLE
+        return float("inf")
+
+    monkeypatch.setattr(cp.Problem, "solve", infeasible)
+    monkeypatch.setattr(cp.Problem, "status", property(lambda self: cp.INFEASIBLE))
+    with pytest.raises(OracleError, match="status 'infeasible'"):
+        solve_oracle_day(env.scenario, problem)
+
+
+def test_oracle_uses_penalised_slack_when_base_load_violates():
+    # Base load x 3 puts the far end of case33bw below 0.95 p.u. with no EV at all: the LP must
+    # still return a schedule and report the slack it needed.
+    sc = one_ev_day(0.30, 0.05)
+    heavy = Scenario(sc.name, sc.dt_h, sc.buy_aud_per_kwh, sc.sell_aud_per_kwh, sc.trade_aud_per_kwh, sc.pv_kw,
+                     np.full(N, 3.0), sc.sessions, sc.turned_away)
+    env = one_ev_env(heavy)
+    pol = oracle()
+    result = evaluate(pol, env=env)
+    assert pol.schedules[0].voltage_slack_pu > 0
+    assert result.totals["vvn"] > 0

@@ -1,0 +1,75 @@
+"""evaluate(): determinism, agreement with a hand-summed loop over info, policy kinds, voltage models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from evsafe.baselines import rule_based, uncontrolled
+from evsafe.data import ScenarioSet
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+from evsafe.evaluation import DAY_METRICS, evaluate
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return ScenarioSet.default(seed=0)
+
+
+def test_same_policy_same_numbers(scenarios):
+    a = evaluate(rule_based(), scenarios, days=[0, 1])
+    b = evaluate(rule_based(), scenarios, days=[0, 1])
+    assert a.days.equals(b.days)
+
+
+def test_day_rows_match_info_summed_by_hand(scenarios):
+    result = evaluate(uncontrolled(), scenarios, days=[2])
+    env = EVChargingGridEnv(scenarios=scenarios)
+    obs, _ = env.reset(options={"split": "test", "day": 2})
+    cost = vvn = vva = unmet = 0.0
+    done = False
+    while not done:
+        action = np.concatenate([env.schedule.connected[env.t], -np.ones(env.n_stations)])
+        obs, reward, done, _, info = env.step(action)
+        cost -= reward
+        vvn += info["vvn"]
+        vva += info["vva"]
+        unmet += info["unmet_kwh"]
+    row = result.days.loc[2]
+    assert row["cost_aud"] == pytest.approx(cost, rel=1e-12)
+    assert row["vvn"] == vvn and row["vva_pu"] == pytest.approx(vva, rel=1e-12)
+    assert row["unfinished_kwh"] == pytest.approx(unmet, abs=1e-12)
+    assert row["reward_aud"] == pytest.approx(-cost, rel=1e-12)
+
+
+def test_policy_kinds_agree(scenarios):
+    # the same constant action as a callable and as a precomputed schedule gives the same day
+    env = EVChargingGridEnv(scenarios=scenarios)
+    n_act = env.action_space.shape[0]
+    const = np.zeros(n_act)
+    const[: env.n_chargers] = 0.5
+    by_callable = evaluate(lambda obs: const, scenarios, days=[0])
+    schedule = np.broadcast_to(const, (1, scenarios.days("test")[0].n_steps, n_act)).copy()
+    by_schedule = evaluate(schedule, scenarios, days=[0])
+    assert by_callable.days.equals(by_schedule.days)
+    with pytest.raises(ValueError, match="action schedule must have shape"):
+        evaluate(schedule[:, :10, :][None], scenarios, days=[0])
+
+
+def test_reevaluation_under_ac_reports_the_gap(scenarios):
+    lin = evaluate(uncontrolled(), scenarios, days=[0], record_steps=True)
+    ac = evaluate(uncontrolled(), scenarios, days=[0], voltage_model="ac", record_steps=True)
+    assert lin.voltage_model == "lindistflow" and ac.voltage_model == "ac"
+    # same schedule, same money; only the voltages (and so VVN / VVA) differ
+    assert ac.totals["cost_aud"] == pytest.approx(lin.totals["cost_aud"], rel=1e-12)
+    gap = np.abs(ac.voltages - lin.voltages).max()
+    assert 0 < gap < 0.02
+    assert set(DAY_METRICS) <= set(ac.days.columns)
+
+
+def test_write_tables(tmp_path, scenarios):
+    result = evaluate(rule_based(), scenarios, days=[0, 1])
+    out = result.write(tmp_path / "eval", name="rule_based")
+    assert {"days.csv", "summary.csv", "table.md"} <= {p.name for p in out.iterdir()}
+    assert "| rule_based |" in (out / "table.md").read_text()
+    assert list(result.summary.index) == ["total", "mean", "std"]
