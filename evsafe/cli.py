@@ -1,0 +1,184 @@
+"""The ``evsafe`` command line.
+
+    evsafe train --algo sacl|sac|ddpg [--config FILE] [--seed N] [--timesteps N | --episodes N]
+                 [--beta B] [--voltage-model lindistflow|ac] [--data-dir DIR] [--out DIR] [--resume RUN_DIR]
+    evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--out DIR]
+    evsafe baseline uncontrolled|rule_based|oracle [--config FILE] [--data-dir DIR] [--out DIR]
+    evsafe reproduce [--quick] [--seeds N] [--workers N] [--backend local|ray] [--out DIR]
+
+Every bad input (missing file, unknown algorithm, invalid config, a folder that is not a
+run) ends with one line ``evsafe: error: ...`` on stderr and exit status 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, load_config
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "training" / "default.yaml"
+
+
+class CLIError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="evsafe", description="Safe RL for EV charging on distribution grids.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("train", help="train SACL, SAC or DDPG on the grid env")
+    p.add_argument("--algo", choices=ALGOS, help="algorithm (default: the config's, else sacl)")
+    _add_common(p)
+    p.add_argument("--seed", type=int)
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument("--timesteps", type=int, help="total env steps (overrides --episodes)")
+    budget.add_argument("--episodes", type=int, help="training episodes (one scenario day each)")
+    p.add_argument("--beta", type=float, help="VVN/VVA trade-off weight of the safety cost, in [0, 1]")
+    p.add_argument("--voltage-model", choices=("lindistflow", "ac"), help="voltage model used in training")
+    p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    p = sub.add_parser("evaluate", help="evaluate a trained model on the test days")
+    p.add_argument("model", help="a run folder (with model.zip) or a model .zip beside its config.yaml")
+    p.add_argument("--voltage-model", choices=("lindistflow", "ac", "pandapower"))
+    p.add_argument("--out", help="folder for the CSV and markdown tables (default: RUN_DIR/evaluation)")
+
+    p = sub.add_parser("baseline", help="evaluate a reference policy on the test days")
+    p.add_argument("policy", choices=("uncontrolled", "rule_based", "oracle"))
+    _add_common(p)
+    p.add_argument("--voltage-model", choices=("lindistflow", "ac", "pandapower"))
+
+    p = sub.add_parser("reproduce", help="the Table I sweep: SACL, SAC, DDPG over seeds plus the reference policies")
+    p.add_argument("--config", help="experiment YAML (default: experiments/table1.yaml's packaged twin)")
+    p.add_argument("--quick", action="store_true", help="small budget that finishes in minutes")
+    p.add_argument("--seeds", type=int, help="number of seeds per algorithm")
+    p.add_argument("--workers", type=int, default=1, help="parallel runs (local backend)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--address", help="Ray cluster address (ray backend); default starts a local Ray")
+    p.add_argument("--episodes", type=int, help="override the training episodes of every run")
+    p.add_argument("--no-beta-sweep", action="store_true", help="skip the beta in {0, 0.5, 1} sweep (Fig. 4)")
+    p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
+    p.add_argument("--out", default="results", help="results folder (default: ./results)")
+
+    p = sub.add_parser("bench", help="measure env and training throughput on this machine")
+    p.add_argument("--quick", action="store_true")
+    return parser
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="experiment YAML file (see experiments/)")
+    p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
+    p.add_argument("--out", help="output folder")
+
+
+def _config(args: argparse.Namespace) -> ExperimentConfig:
+    config = load_config(args.config) if getattr(args, "config", None) else load_config(DEFAULT_CONFIG)
+    raw = config.to_dict()
+    if getattr(args, "algo", None):
+        raw["algo"] = args.algo
+    if getattr(args, "seed", None) is not None:
+        raw["seed"] = args.seed
+    if getattr(args, "timesteps", None) is not None:
+        raw["train"]["timesteps"] = args.timesteps
+    if getattr(args, "episodes", None) is not None:
+        raw["train"]["episodes"] = args.episodes
+        raw["train"]["timesteps"] = None
+    if getattr(args, "beta", None) is not None:
+        raw["env"]["beta"] = args.beta
+    if getattr(args, "voltage_model", None) is not None and args.command == "train":
+        raw["env"]["voltage_model"] = args.voltage_model
+    if getattr(args, "data_dir", None):
+        raw["data"]["dir"] = args.data_dir
+    return config_from_dict(raw, source=args.config or "command line")
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from evsafe.training.run import resume, train
+
+    if args.resume:
+        run_dir = resume(args.resume, progress_bar=not args.no_progress)
+    else:
+        config = _config(args)
+        out = Path(args.out) if args.out else _next_run_dir(Path("runs"), f"{config.algo}_seed{config.seed}")
+        run_dir = train(config, out, progress_bar=not args.no_progress)
+    print(f"run folder: {run_dir}")
+    return 0
+
+
+def _next_run_dir(root: Path, stem: str) -> Path:
+    i = 1
+    while (root / f"{stem}_{i}").exists():
+        i += 1
+    return root / f"{stem}_{i}"
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from evsafe.evaluation import evaluate_run
+
+    result, out = evaluate_run(args.model, voltage_model=args.voltage_model, out_dir=args.out)
+    print(result.to_markdown())
+    print(f"tables written to {out}")
+    return 0
+
+
+def _cmd_baseline(args: argparse.Namespace) -> int:
+    from evsafe.evaluation import evaluate_baseline
+
+    config = _config(args)
+    out = Path(args.out) if args.out else Path("results") / "baselines" / args.policy
+    result = evaluate_baseline(args.policy, config, voltage_model=args.voltage_model, out_dir=out)
+    print(result.to_markdown())
+    print(f"tables written to {out}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from evsafe.reproduce import ReproduceOptions, reproduce
+
+    base = load_config(args.config) if args.config else None
+    options = ReproduceOptions(
+        quick=args.quick, seeds=args.seeds, workers=args.workers, backend=args.backend,
+        address=args.address, episodes=args.episodes, beta_sweep=not args.no_beta_sweep,
+        data_dir=args.data_dir,
+    )
+    table = reproduce(options, out_dir=Path(args.out), base_config=base)
+    print(table)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from evsafe.bench import run_all
+
+    run_all(quick=args.quick)
+    return 0
+
+
+COMMANDS = {
+    "train": _cmd_train,
+    "evaluate": _cmd_evaluate,
+    "baseline": _cmd_baseline,
+    "reproduce": _cmd_reproduce,
+    "bench": _cmd_bench,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (CLIError, ValueError, FileNotFoundError) as err:
+        message = " ".join(str(err).split())
+        print(f"evsafe: error: {message}", file=sys.stderr)
+        return 2
+
+
+def _default_config_dict() -> dict:
+    return ExperimentConfig().to_dict()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

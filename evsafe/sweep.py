@@ -1,0 +1,55 @@
+"""Sweep backends: map a run function over run specs on this machine or on a Ray cluster.
+
+``local`` runs the specs in a process pool (``workers`` processes, spawn start method so
+each run starts from a clean interpreter); ``workers=1`` runs them in this process. ``ray``
+submits each spec as one Ray task (``num_cpus=1``) to the cluster at ``address``
+(``ray start --head`` on one machine, ``ray start --address=HEAD:6379`` on the others), or to
+a local Ray instance when no address is given. Results come back in spec order, so both
+backends write the same tables for the same specs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+S = TypeVar("S")
+BACKENDS: tuple[str, ...] = ("local", "ray")
+
+
+def map_runs(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], backend: str = "local", workers: int = 1,
+             address: str | None = None) -> list[dict[str, Any]]:
+    """``[fn(spec) for spec in specs]`` on the chosen backend, in spec order."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: unknown sweep backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if backend == "ray":
+        return _map_ray(fn, specs, address, workers)
+    if workers == 1 or len(specs) <= 1:
+        return [fn(spec) for spec in specs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(fn, specs))
+
+
+def _map_ray(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], address: str | None,
+             workers: int) -> list[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("backend ray needs the ray extra: pip install 'evsafe[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(fn)
+        return ray.get([task.remote(spec) for spec in specs])
+    finally:
+        if started_here:
+            ray.shutdown()

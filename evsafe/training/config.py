@@ -1,0 +1,261 @@
+"""Experiment configuration: dataclasses loaded from YAML and validated at the edge.
+
+An experiment file (see ``experiments/*.yaml``) has these top-level keys, each optional::
+
+    algo: sacl                 # sacl | sac | ddpg
+    seed: 0                    # RL seed (torch, env RNG, action noise)
+    cost_penalty_mu: 10.0      # mu of CostPenaltyReward for the sac / ddpg baselines (AUD per unit cost)
+    env: {beta: 0.5, ...}      # fields of evsafe.envs.EVChargingGridConfig
+    data: {dir: null, ...}     # DataConfig: real-data files, or the embedded default when all are null
+    train: {episodes: 100, ...}  # TrainConfig
+    algos:                     # rl-zoo style: SB3 constructor keyword arguments per algorithm
+      sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit: 5.0}
+      sac: {...}
+      ddpg: {..., action_noise_sigma: 0.1}
+
+Every unknown key, at any level, is rejected with a ``ValueError`` that names the key and
+the file, as is a value of the wrong type.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ALGOS: tuple[str, ...] = ("sacl", "sac", "ddpg")
+
+#: Keys of ``algos.<name>`` that evsafe interprets itself instead of passing to SB3.
+EXTRA_ALGO_KEYS: dict[str, frozenset[str]] = {
+    "sacl": frozenset({"net_arch"}),
+    "sac": frozenset({"net_arch"}),
+    "ddpg": frozenset({"net_arch", "action_noise_sigma"}),
+}
+
+#: SB3 constructor arguments that evsafe sets itself (env, seed, logging, buffer class).
+_RESERVED_ALGO_KEYS = frozenset(
+    {"policy", "env", "seed", "tensorboard_log", "verbose", "device", "_init_setup_model",
+     "replay_buffer_class", "action_noise"}
+)
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where scenarios come from. All paths ``None`` means the embedded default.
+
+    Attributes:
+        dir: a folder laid out like ``../shared/data`` (``acn/*.json``, ``aemo/*.csv``,
+            ``elia/*.csv``); any of the three that is missing falls back to the default.
+        sessions, prices, solar: explicit files (override ``dir``).
+        split_seed: seed of the train/test day split (independent of the RL seed).
+    """
+
+    dir: str | None = None
+    sessions: str | None = None
+    prices: str | None = None
+    solar: str | None = None
+    split_seed: int = 0
+
+    def resolved_files(self) -> dict[str, Path | None]:
+        """The three data files to load (``None`` = embedded default); errors name the missing path."""
+        files: dict[str, Path | None] = {"sessions": None, "prices": None, "solar": None}
+        if self.dir is not None:
+            root = Path(self.dir)
+            if not root.is_dir():
+                raise ValueError(f"data.dir: {root} is not a directory")
+            for key, pattern in (("sessions", "acn/*.json"), ("prices", "aemo/*.csv"), ("solar", "elia/*.csv")):
+                found = sorted(root.glob(pattern))
+                if len(found) > 1:
+                    raise ValueError(
+                        f"data.dir: {root} holds several files matching {pattern} ({[p.name for p in found]}); "
+                        f"name one with data.{key}"
+                    )
+                files[key] = found[0] if found else None
+            if all(v is None for v in files.values()):
+                raise ValueError(f"data.dir: {root} holds none of acn/*.json, aemo/*.csv, elia/*.csv")
+        for key in ("sessions", "prices", "solar"):
+            value = getattr(self, key)
+            if value is not None:
+                path = Path(value)
+                if not path.is_file():
+                    raise ValueError(f"data.{key}: file {path} does not exist")
+                files[key] = path
+        return files
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training budget, evaluation and checkpoint cadence.
+
+    Attributes:
+        episodes: training episodes (one episode = one scenario day); the paper reports
+            convergence within 100 episodes.
+        timesteps: total env steps; when set it overrides ``episodes``.
+        eval_every_episodes: evaluate on held-out test days every this many episodes (0 = never).
+        eval_days: number of test days per periodic evaluation (``None`` = all test days).
+        checkpoint_every_episodes: save model + replay buffer every this many episodes (0 = never).
+    """
+
+    episodes: int = 100
+    timesteps: int | None = None
+    eval_every_episodes: int = 10
+    eval_days: int | None = None
+    checkpoint_every_episodes: int = 10
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One training run (or the template of a sweep)."""
+
+    algo: str = "sacl"
+    seed: int = 0
+    cost_penalty_mu: float = 10.0
+    env: Mapping[str, Any] = field(default_factory=dict)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    algos: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo: unknown algorithm {self.algo!r}; choose one of {', '.join(ALGOS)}")
+        if self.cost_penalty_mu < 0:
+            raise ValueError(f"cost_penalty_mu must be >= 0, got {self.cost_penalty_mu!r}")
+        for name in ("episodes", "eval_every_episodes", "checkpoint_every_episodes"):
+            if getattr(self.train, name) < 0:
+                raise ValueError(f"train.{name} must be >= 0, got {getattr(self.train, name)!r}")
+        if self.train.timesteps is not None and self.train.timesteps <= 0:
+            raise ValueError(f"train.timesteps must be > 0, got {self.train.timesteps!r}")
+        if self.train.timesteps is None and self.train.episodes <= 0:
+            raise ValueError("train.episodes must be > 0 when train.timesteps is not set")
+        for algo, params in self.algos.items():
+            validate_algo_params(algo, params, where=f"algos.{algo}")
+
+    def algo_params(self, algo: str | None = None) -> dict[str, Any]:
+        """Hyperparameters of ``algo`` (default: this run's algorithm) as a plain dict."""
+        return dict(self.algos.get(algo or self.algo, {}))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (what ``config.yaml`` in a run folder holds)."""
+        out = dataclasses.asdict(self)
+        out["env"] = dict(self.env)
+        out["algos"] = {k: dict(v) for k, v in self.algos.items()}
+        return out
+
+    def replace(self, **changes: Any) -> ExperimentConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def _algo_class(algo: str):
+    if algo == "sacl":
+        from evsafe.algos import SACLagrangian
+
+        return SACLagrangian
+    from stable_baselines3 import DDPG, SAC
+
+    return {"sac": SAC, "ddpg": DDPG}[algo]
+
+
+def validate_algo_params(algo: str, params: Mapping[str, Any], where: str) -> None:
+    """Reject hyperparameter keys that the algorithm's constructor does not take."""
+    if algo not in ALGOS:
+        raise ValueError(f"{where}: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
+    if not isinstance(params, Mapping):
+        raise ValueError(f"{where}: expected a mapping of hyperparameters, got {type(params).__name__}")
+    accepted = set(inspect.signature(_algo_class(algo).__init__).parameters) - _RESERVED_ALGO_KEYS - {"self"}
+    accepted |= EXTRA_ALGO_KEYS[algo]
+    for key in params:
+        if key not in accepted:
+            raise ValueError(f"{where}.{key}: unknown hyperparameter for {algo} (accepted: {', '.join(sorted(accepted))})")
+
+
+def _typed(cls, data: Any, where: str):
+    """Build dataclass ``cls`` from a mapping, naming unknown keys and wrong types."""
+    if data is None:
+        return cls()
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in known:
+            raise ValueError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
+    kwargs = {}
+    for key, value in data.items():
+        default = getattr(cls(), key) if key in known else None
+        if isinstance(default, bool) and not isinstance(value, bool):
+            raise ValueError(f"{where}.{key}: expected true/false, got {value!r}")
+        if isinstance(default, int) and not isinstance(default, bool):
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{where}.{key}: expected an integer, got {value!r}")
+        if isinstance(default, float) and (not isinstance(value, (int, float)) or isinstance(value, bool)):
+            raise ValueError(f"{where}.{key}: expected a number, got {value!r}")
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def validate_env_params(params: Mapping[str, Any], where: str = "env") -> None:
+    """Reject env keys that :class:`evsafe.envs.EVChargingGridConfig` does not have."""
+    from evsafe.envs import EVChargingGridConfig
+
+    known = {f.name for f in dataclasses.fields(EVChargingGridConfig)}
+    for key in params:
+        if key not in known:
+            raise ValueError(f"{where}.{key}: unknown env setting (known: {', '.join(sorted(known))})")
+
+
+def config_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> ExperimentConfig:
+    """Validate a plain mapping (from YAML or code) into an :class:`ExperimentConfig`.
+
+    Errors are ``ValueError`` messages of the form ``"<source>: <key path>: <problem>"``.
+    """
+    try:
+        if not isinstance(raw, Mapping):
+            raise ValueError(f"expected a mapping at the top level, got {type(raw).__name__}")
+        top = {f.name for f in dataclasses.fields(ExperimentConfig)}
+        for key in raw:
+            if key not in top:
+                raise ValueError(f"{key}: unknown key (known: {', '.join(sorted(top))})")
+        env = raw.get("env") or {}
+        if not isinstance(env, Mapping):
+            raise ValueError(f"env: expected a mapping, got {type(env).__name__}")
+        validate_env_params(env)
+        algos = raw.get("algos") or {}
+        if not isinstance(algos, Mapping):
+            raise ValueError(f"algos: expected a mapping, got {type(algos).__name__}")
+        seed = raw.get("seed", 0)
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise ValueError(f"seed: expected an integer, got {seed!r}")
+        mu = raw.get("cost_penalty_mu", ExperimentConfig.cost_penalty_mu)
+        if not isinstance(mu, (int, float)) or isinstance(mu, bool):
+            raise ValueError(f"cost_penalty_mu: expected a number, got {mu!r}")
+        return ExperimentConfig(
+            algo=raw.get("algo", "sacl"),
+            seed=seed,
+            cost_penalty_mu=float(mu),
+            env=dict(env),
+            data=_typed(DataConfig, raw.get("data"), "data"),
+            train=_typed(TrainConfig, raw.get("train"), "train"),
+            algos={str(k): dict(v or {}) for k, v in algos.items()},
+        )
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{source}: {err}") from None
+
+
+def load_config(path: str | Path) -> ExperimentConfig:
+    """Read and validate an experiment YAML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"config file {path} does not exist")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
+    return config_from_dict(raw or {}, source=str(path))
+
+
+def save_config(config: ExperimentConfig, path: str | Path) -> None:
+    Path(path).write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))

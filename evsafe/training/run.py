@@ -1,0 +1,334 @@
+"""One training run: build scenarios, env and model from an :class:`ExperimentConfig`,
+train with TensorBoard logging, periodic held-out evaluation and checkpoints, and resume.
+
+A run folder holds::
+
+    config.yaml                 the resolved configuration (all defaults filled in)
+    run.json                    status: algo, seed, target / completed timesteps, finished flag
+    episodes.csv                one row per training episode: reward (AUD), cost, vvn, vva (p.u.), unmet_kwh
+    tb/                         TensorBoard event files (SB3 keys plus rollout/ep_vvn_mean, ...)
+    checkpoints/                model_<steps>_steps.zip and replay_buffer_<steps>_steps.pkl
+    eval/evaluations.npz        EvalCallback results on held-out test days
+    model.zip                   the final model
+
+``sac`` and ``ddpg`` are stock SB3 classes trained on the env wrapped with
+:class:`evsafe.algos.CostPenaltyReward`; ``sacl`` is :class:`evsafe.algos.SACLagrangian`
+on the unwrapped env, reading ``info["cost"]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import DDPG, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.noise import NormalActionNoise
+
+from evsafe.training.config import ExperimentConfig, load_config, save_config
+
+#: Per-step ``info`` keys summed over an episode and written to ``episodes.csv`` / TensorBoard.
+EPISODE_SUM_KEYS: tuple[str, ...] = ("cost", "vvn", "vva", "unmet_kwh", "energy_cost", "degradation_cost")
+
+
+def build_scenarios(config: ExperimentConfig):
+    """The :class:`evsafe.data.ScenarioSet` of a config: real files where given, else the embedded default."""
+    from evsafe.data import ScenarioSet
+
+    stations = _stations(config)
+    files = config.data.resolved_files()
+    env_dt = config.env.get("dt_h")
+    kwargs: dict[str, Any] = {"seed": config.data.split_seed}
+    if stations is not None:
+        kwargs["stations"] = stations
+    if env_dt is not None:
+        kwargs["dt_h"] = env_dt
+    if all(v is None for v in files.values()):
+        return ScenarioSet.default(**kwargs)
+    return ScenarioSet.from_files(**files, **kwargs)
+
+
+def _stations(config: ExperimentConfig):
+    raw = config.env.get("stations")
+    if raw is None:
+        return None
+    from evsafe.grid import StationSpec
+
+    return tuple(s if isinstance(s, StationSpec) else StationSpec(**s) for s in raw)
+
+
+class DaySequence(gym.Wrapper):
+    """Make every ``reset()`` start the next day of a fixed list (used for evaluation).
+
+    SB3's ``evaluate_policy`` and vectorised auto-reset call ``reset()`` without options;
+    this wrapper injects ``options={"split": split, "day": i}`` cycling through ``days``.
+    """
+
+    def __init__(self, env: gym.Env, split: str, days: Sequence[int]):
+        super().__init__(env)
+        if len(days) == 0:
+            raise ValueError(f"DaySequence: no {split} days to evaluate on")
+        self.split = split
+        self.days = list(days)
+        self._next = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        opts = {"split": self.split, "day": self.days[self._next % len(self.days)]}
+        opts.update(options or {})
+        self._next += 1
+        return self.env.reset(seed=seed, options=opts)
+
+
+def make_env(config: ExperimentConfig, scenarios, split: str = "train", days: Sequence[int] | None = None,
+             penalise: bool | None = None, voltage_model: str | None = None) -> gym.Env:
+    """The grid env of a config, wrapped as the run's algorithm needs.
+
+    Args:
+        split: ``"train"`` (random train days) or ``"test"`` (``days`` in order).
+        penalise: wrap with :class:`CostPenaltyReward` (default: for ``sac`` and ``ddpg``).
+        voltage_model: override of ``config.env["voltage_model"]`` (evaluation under another model).
+    """
+    from evsafe.algos import CostPenaltyReward
+    from evsafe.envs import EVChargingGridEnv
+
+    env_kwargs = {k: v for k, v in config.env.items() if k != "stations"}
+    stations = _stations(config)
+    if stations is not None:
+        env_kwargs["stations"] = stations
+    if voltage_model is not None:
+        env_kwargs["voltage_model"] = voltage_model
+    env: gym.Env = EVChargingGridEnv(scenarios=scenarios, **env_kwargs)
+    env = Monitor(env)
+    if split != "train":
+        env = DaySequence(env, split, range(len(scenarios.days(split))) if days is None else days)
+    if penalise if penalise is not None else config.algo in ("sac", "ddpg"):
+        env = CostPenaltyReward(env, mu=config.cost_penalty_mu)
+    return env
+
+
+def build_model(config: ExperimentConfig, env: gym.Env, tensorboard_log: str | None) -> BaseAlgorithm:
+    """A fresh model of ``config.algo`` with its hyperparameters from ``config.algos``."""
+    from evsafe.algos import SACLagrangian
+
+    params = config.algo_params()
+    net_arch = list(params.pop("net_arch", [256, 256]))  # paper: two hidden layers, ReLU
+    policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
+    policy_kwargs.setdefault("net_arch", net_arch)
+    policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)
+    common = dict(env=env, seed=config.seed, tensorboard_log=tensorboard_log, verbose=0,
+                  policy_kwargs=policy_kwargs, device="cpu")
+    if config.algo == "ddpg":
+        sigma = float(params.pop("action_noise_sigma", 0.1))
+        n_act = int(np.prod(env.action_space.shape))
+        noise = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
+        return DDPG("MlpPolicy", action_noise=noise, **common, **params)
+    cls = SACLagrangian if config.algo == "sacl" else SAC
+    return cls("MlpPolicy", **common, **params)
+
+
+class EpisodeMetricsCallback(BaseCallback):
+    """Sums :data:`EPISODE_SUM_KEYS` of ``info`` over each training episode.
+
+    Writes one row per episode to ``episodes.csv`` (appending on resume) and logs the
+    mean of the last 100 episodes as ``rollout/ep_<key>_mean`` (for ``sacl`` the cost
+    mean is left to SACLagrangian's own ``rollout/ep_cost_mean``).
+    """
+
+    def __init__(self, csv_path: Path, log_cost: bool):
+        super().__init__()
+        self.csv_path = Path(csv_path)
+        self.log_cost = log_cost
+        self._sums: np.ndarray | None = None
+        self._reward: np.ndarray | None = None
+        self._recent: list[dict[str, float]] = []
+
+    def _on_training_start(self) -> None:
+        n_envs = self.training_env.num_envs
+        self._sums = np.zeros((n_envs, len(EPISODE_SUM_KEYS)))
+        self._reward = np.zeros(n_envs)
+        new = not self.csv_path.exists()
+        self._file = self.csv_path.open("a", newline="")
+        self._writer = csv.writer(self._file)
+        if new:
+            self._writer.writerow(["timesteps", "reward_aud", *EPISODE_SUM_KEYS])
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        dones = self.locals["dones"]
+        for i, info in enumerate(infos):
+            self._sums[i] += [float(info.get(k, 0.0)) for k in EPISODE_SUM_KEYS]
+            # Raw env reward (before any cost penalty), so convergence is comparable across algorithms.
+            self._reward[i] += float(info.get("raw_reward", self.locals["rewards"][i]))
+            if dones[i]:
+                row = dict(zip(EPISODE_SUM_KEYS, self._sums[i].tolist(), strict=True))
+                row["reward_aud"] = float(self._reward[i])
+                self._writer.writerow([self.num_timesteps, row["reward_aud"], *self._sums[i].tolist()])
+                self._file.flush()
+                self._recent = (self._recent + [row])[-100:]
+                self._sums[i] = 0.0
+                self._reward[i] = 0.0
+        if self._recent:
+            for key in ("reward_aud", *EPISODE_SUM_KEYS):
+                if key == "cost" and not self.log_cost:
+                    continue
+                self.logger.record(f"rollout/ep_{key}_mean", float(np.mean([r[key] for r in self._recent])))
+        return True
+
+    def _on_training_end(self) -> None:
+        self._file.close()
+
+
+class CheckpointWithBuffer(BaseCallback):
+    """Saves model and replay buffer every ``every`` steps and updates ``run.json``."""
+
+    def __init__(self, run_dir: Path, every: int):
+        super().__init__()
+        self.run_dir = Path(run_dir)
+        self.every = every
+
+    def _on_step(self) -> bool:
+        if self.every > 0 and self.num_timesteps % self.every == 0:
+            save_checkpoint(self.model, self.run_dir)
+        return True
+
+
+def save_checkpoint(model: BaseAlgorithm, run_dir: Path) -> Path:
+    ckpt = Path(run_dir) / "checkpoints"
+    ckpt.mkdir(parents=True, exist_ok=True)
+    steps = model.num_timesteps
+    path = ckpt / f"model_{steps}_steps.zip"
+    model.save(path)
+    model.save_replay_buffer(ckpt / f"replay_buffer_{steps}_steps.pkl")
+    _update_status(run_dir, completed_timesteps=steps, last_checkpoint=path.name)
+    return path
+
+
+def _update_status(run_dir: Path, **changes: Any) -> dict[str, Any]:
+    status_path = Path(run_dir) / "run.json"
+    status = json.loads(status_path.read_text()) if status_path.exists() else {}
+    status.update(changes)
+    status_path.write_text(json.dumps(status, indent=2))
+    return status
+
+
+def latest_checkpoint(run_dir: Path) -> tuple[Path, Path] | None:
+    """``(model_zip, replay_buffer_pkl)`` of the newest complete checkpoint, or ``None``."""
+    ckpt = Path(run_dir) / "checkpoints"
+    best: tuple[int, Path, Path] | None = None
+    for model_zip in ckpt.glob("model_*_steps.zip"):
+        steps = int(model_zip.stem.split("_")[1])
+        buffer = ckpt / f"replay_buffer_{steps}_steps.pkl"
+        if buffer.exists() and (best is None or steps > best[0]):
+            best = (steps, model_zip, buffer)
+    return None if best is None else (best[1], best[2])
+
+
+def total_timesteps(config: ExperimentConfig, scenarios) -> int:
+    if config.train.timesteps is not None:
+        return int(config.train.timesteps)
+    return int(config.train.episodes * scenarios.days("train")[0].n_steps)
+
+
+def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path) -> CallbackList:
+    from evsafe.algos import CostEvalCallback
+
+    steps_per_day = scenarios.days("train")[0].n_steps
+    callbacks: list[BaseCallback] = [EpisodeMetricsCallback(run_dir / "episodes.csv", log_cost=config.algo != "sacl")]
+    if config.train.eval_every_episodes > 0:
+        n_test = len(scenarios.days("test"))
+        n_eval = n_test if config.train.eval_days is None else min(config.train.eval_days, n_test)
+        eval_env = make_env(config, scenarios, split="test", days=range(n_eval), penalise=False)
+        callbacks.append(CostEvalCallback(
+            eval_env, n_eval_episodes=n_eval, eval_freq=config.train.eval_every_episodes * steps_per_day,
+            log_path=str(run_dir / "eval"), best_model_save_path=None, deterministic=True, verbose=0,
+        ))
+    if config.train.checkpoint_every_episodes > 0:
+        callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day))
+    return CallbackList(callbacks)
+
+
+def train(config: ExperimentConfig, run_dir: str | Path, progress_bar: bool = False) -> Path:
+    """Train ``config`` from scratch into ``run_dir`` (created; must not already hold a run)."""
+    run_dir = Path(run_dir)
+    if (run_dir / "run.json").exists():
+        raise ValueError(f"{run_dir} already holds a run; use resume to continue it")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
+    scenarios = build_scenarios(config)
+    target = total_timesteps(config, scenarios)
+    save_config(config, run_dir / "config.yaml")
+    _update_status(run_dir, algo=config.algo, seed=config.seed, target_timesteps=target,
+                   completed_timesteps=0, finished=False)
+    model = build_model(config, make_env(config, scenarios), tensorboard_log=str(run_dir / "tb"))
+    return _learn(model, config, scenarios, run_dir, target, progress_bar, reset=True)
+
+
+def resume(run_dir: str | Path, progress_bar: bool = False) -> Path:
+    """Continue an interrupted run from its last checkpoint (model and replay buffer)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "run.json").exists() or not (run_dir / "config.yaml").exists():
+        raise ValueError(f"{run_dir} is not an evsafe run folder (no run.json / config.yaml)")
+    config = load_config(run_dir / "config.yaml")
+    status = json.loads((run_dir / "run.json").read_text())
+    if status.get("finished"):
+        return run_dir
+    found = latest_checkpoint(run_dir)
+    if found is None:
+        raise ValueError(f"{run_dir} has no checkpoint to resume from; start it again with train")
+    torch.set_num_threads(1)
+    scenarios = build_scenarios(config)
+    env = make_env(config, scenarios)
+    cls = _algo_class_for(config.algo)
+    model = cls.load(found[0], env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    model.load_replay_buffer(found[1])
+    _truncate_episodes(run_dir / "episodes.csv", model.num_timesteps)
+    return _learn(model, config, scenarios, run_dir, int(status["target_timesteps"]), progress_bar, reset=False)
+
+
+def _truncate_episodes(csv_path: Path, up_to: int) -> None:
+    """Drop episode rows logged after the checkpoint we resume from (they will be re-run)."""
+    if not csv_path.exists():
+        return
+    rows = list(csv.reader(csv_path.open()))
+    kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= up_to]
+    with csv_path.open("w", newline="") as f:
+        csv.writer(f).writerows(kept)
+
+
+def _algo_class_for(algo: str):
+    from evsafe.algos import SACLagrangian
+
+    return {"sacl": SACLagrangian, "sac": SAC, "ddpg": DDPG}[algo]
+
+
+def _learn(model: BaseAlgorithm, config: ExperimentConfig, scenarios, run_dir: Path, target: int,
+           progress_bar: bool, reset: bool) -> Path:
+    remaining = target - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=_callbacks(config, scenarios, run_dir),
+                    reset_num_timesteps=reset, progress_bar=progress_bar, tb_log_name="run")
+    model.save(run_dir / "model.zip")
+    _update_status(run_dir, completed_timesteps=model.num_timesteps, finished=True)
+    return run_dir
+
+
+def load_model(path: str | Path, env: gym.Env | None = None) -> BaseAlgorithm:
+    """Load ``model.zip`` of a run folder (or a model file) with the class recorded in its config."""
+    path = Path(path)
+    run_dir = path if path.is_dir() else path.parent
+    model_path = path / "model.zip" if path.is_dir() else path
+    if not model_path.is_file():
+        raise ValueError(f"{path} is neither a run folder with model.zip nor a model file")
+    config_path = run_dir / "config.yaml"
+    algo = load_config(config_path).algo if config_path.exists() else None
+    if algo is None:
+        raise ValueError(f"{model_path}: no config.yaml beside it to tell which algorithm saved it")
+    return _algo_class_for(algo).load(model_path, env=env, device="cpu")
