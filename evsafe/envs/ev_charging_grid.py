@@ -184,13 +184,17 @@ class _ScenarioList:
 def _default_scenarios(config: EVChargingGridConfig, stations: tuple[StationSpec, ...]):
     from evsafe.data.scenario_set import ScenarioSet  # lazy: the data layer builds on demand
 
-    extra = {k: getattr(config, k) for k in ("n_days", "test_fraction") if getattr(config, k) is not None}
+    extra = {} if config.test_fraction is None else {"test_fraction": config.test_fraction}
     paths = (config.sessions_path, config.prices_path, config.solar_path)
     if any(p is not None for p in paths):
+        if config.n_days is not None:
+            raise ValueError("EVChargingGridConfig.n_days applies to the embedded default only, not to data files")
         return ScenarioSet.from_files(
             sessions=config.sessions_path, prices=config.prices_path, solar=config.solar_path,
             seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, **extra,
         )
+    if config.n_days is not None:
+        extra["n_days"] = config.n_days
     return ScenarioSet.default(seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, **extra)
 
 
@@ -308,7 +312,8 @@ class EVChargingGridEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n_ch + n_st,), dtype=np.float32)
         self._obs = np.zeros(pos, dtype=np.float32)
-        self._obs_chargers = self._obs[self.obs_slices["chargers"]].reshape(n_ch, 3)
+        self._obs_er = slice(sl["chargers"].start + 1, sl["chargers"].stop, 3)  # E^r entries
+        self._obs_v = sl["voltages"]
 
         # episode state (set by reset)
         self.scenario: Scenario | None = None
@@ -375,6 +380,7 @@ class EVChargingGridEnv(gym.Env):
         self.t = 0
         sch = self.schedule
         self.energy_kwh = np.where(sch.arriving[0], sch.e_arrival_kwh[0], 0.0)
+        self._build_static_observations()
 
     def _power_flow(self, station_net_kw: np.ndarray, t: int) -> np.ndarray:
         """Bus voltages, p.u., for the stations' net power at step ``t`` (base load x multiplier)."""
@@ -382,23 +388,31 @@ class EVChargingGridEnv(gym.Env):
         p_bus = self._base_p_kw * m + self._bus_of_station @ station_net_kw
         return self.voltage_model.voltages(p_bus, self._base_q_kvar * m)
 
+    def _build_static_observations(self) -> None:
+        """Every observation entry that does not depend on the agent, for each step of the day
+        (row ``n_steps`` is the terminal observation: no EV, last step's PV and prices)."""
+        sch, n, sl = self.schedule, self.n_steps, self.obs_slices
+        static = np.zeros((n + 1, self._obs.shape[0]), dtype=np.float64)
+        te = np.minimum(np.arange(n + 1), n - 1)
+        chargers = static[:, sl["chargers"]].reshape(n + 1, self.n_chargers, 3)
+        chargers[:, :, 0] = sch.connected
+        chargers[:, :, 2] = (sch.departure_step - np.arange(n + 1)[:, None]) / n
+        static[:, sl["pv"]] = self._pv[te] * self._pv_inv
+        scale = 1.0 / self.config.price_scale_aud_per_kwh
+        static[:, sl["prices"].start] = self._buy[te] * scale
+        static[:, sl["prices"].start + 1] = self._sell[te] * scale
+        static[:, sl["time"].start] = np.arange(n + 1) / n
+        self._static_obs = static.astype(np.float32)
+        # E^r / E^cap = (E^dem - E)^+ / E^cap for connected EVs: per-step target and 1 / capacity
+        self._target_kwh = sch.e_target_kwh
+        self._inv_capacity = sch.connected / sch.capacity_kwh
+
     def _observation(self) -> np.ndarray:
         t = self.t
-        sch = self.schedule
-        te = min(t, self.n_steps - 1)  # exogenous rows at the terminal observation: last step's
-        oc = self._obs_chargers
-        conn = sch.connected[t]
-        oc[:, 0] = conn
-        oc[:, 1] = np.maximum(sch.e_target_kwh[t] - self.energy_kwh, 0.0) * conn / sch.capacity_kwh[t]
-        oc[:, 2] = (sch.departure_step[t] - t) * self._inv_n_steps
-        obs = self._obs
-        s = self.obs_slices
-        obs[s["pv"]] = self._pv[te] * self._pv_inv
-        scale = 1.0 / self.config.price_scale_aud_per_kwh
-        obs[s["prices"]] = (self._buy[te] * scale, self._sell[te] * scale)
-        obs[s["voltages"]] = (self.voltages_pu - self._v_mid) * self._v_half_inv
-        obs[s["time"]] = t * self._inv_n_steps
-        return obs.copy()
+        obs = self._static_obs[t].copy()
+        obs[self._obs_er] = np.maximum(self._target_kwh[t] - self.energy_kwh, 0.0) * self._inv_capacity[t]
+        obs[self._obs_v] = (self.voltages_pu - self._v_mid) * self._v_half_inv
+        return obs
 
     # ------------------------------------------------------------------------------------------
     def step(self, action: np.ndarray):
@@ -438,7 +452,7 @@ class EVChargingGridEnv(gym.Env):
         ev_kw = self._station_of_charger @ p_kw
         net_kw = ev_kw - pv_kw
         fraction = 0.5 * (a_tr + 1.0)
-        fraction_clipped = np.clip(fraction, 0.0, 1.0)
+        fraction_clipped = np.minimum(np.maximum(fraction, 0.0), 1.0)
         trade_action_clipped = float(np.abs(fraction - fraction_clipped).sum())
         trade_kw, matched_kw = physics.match_trades_kw(net_kw, fraction_clipped)
         import_kw, export_kw = physics.grid_exchange_kw(net_kw, trade_kw)
@@ -469,7 +483,7 @@ class EVChargingGridEnv(gym.Env):
             "trade_kw": trade_kw,
             "grid_import_kw": import_kw,
             "grid_export_kw": export_kw,
-            "pv_kw": np.array(pv_kw),
+            "pv_kw": pv_kw,
             "ev_kw": ev_kw,
             "station_net_kw": net_kw,
             "station_cost_aud": physics.station_costs_aud(
@@ -477,7 +491,7 @@ class EVChargingGridEnv(gym.Env):
             ),
             "charger_kw": p_kw,
             "ev_energy_kwh": e_new * sch.connected[t],
-            "departing": departing.copy(),
+            "departing": departing,
             "clipped_kw": float(clipped_kw.sum()),
             "clipped_kw_per_charger": clipped_kw,
             "trade_action_clipped": trade_action_clipped,

@@ -86,12 +86,12 @@ def degradation_cost_aud(
     ``AGE_{i,t} = 0.5 |p^ch eta^ch dt - p^disch dt / eta^disch| / (E^cap L^cyc)`` and the cost is
     ``sum_i AGE_{i,t} kappa^batt`` (eq. 12, first term). ``delta_e_kwh`` is eq. 4's energy change.
     """
-    return float(kappa_batt_aud * 0.5 * np.sum(np.abs(delta_e_kwh) / capacity_kwh) / cycle_life)
+    return float(kappa_batt_aud * 0.5 * (np.abs(delta_e_kwh) / capacity_kwh).sum() / cycle_life)
 
 
 def unmet_demand_kwh(e_target_kwh: np.ndarray, e_kwh: np.ndarray, departing: np.ndarray) -> float:
     """Shortfall ``sum_i (E^dem_i - E_{i,dep_i})^+`` of the EVs that leave now (eq. 11 / sigma), kWh."""
-    return float(np.sum(np.maximum(e_target_kwh - e_kwh, 0.0) * departing))
+    return float((np.maximum(e_target_kwh - e_kwh, 0.0) * departing).sum())
 
 
 def match_trades_kw(net_kw: np.ndarray, trade_fraction: np.ndarray) -> tuple[np.ndarray, float]:
@@ -169,7 +169,7 @@ def voltage_violation_number(v_pu: np.ndarray, v_lower: float, v_upper: float) -
 
 def voltage_violation_amount(v_pu: np.ndarray, v_lower: float, v_upper: float) -> float:
     """VVA, eq. (14): ``sum_n max(0, v_n - V_upper) + max(0, V_lower - v_n)``, p.u."""
-    return float(np.sum(np.maximum(v_pu - v_upper, 0.0) + np.maximum(v_lower - v_pu, 0.0)))
+    return float((np.maximum(v_pu - v_upper, 0.0) + np.maximum(v_lower - v_pu, 0.0)).sum())
 
 
 def safety_cost(vvn: float, vva: float, beta: float) -> float:

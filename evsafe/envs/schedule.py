@@ -96,7 +96,7 @@ def build_charger_schedule(scenario: Scenario, stations: Sequence[StationSpec]) 
     arrival = table(sessions.arrival_step.astype(float), -1.0)
     departure = table(sessions.departure_step.astype(float), 0.0)
     departure = np.where(has, departure, steps)
-    return ChargerSchedule(
+    schedule = ChargerSchedule(
         session=session,
         connected=has.astype(np.float64),
         arriving=has & (arrival == steps),
@@ -110,3 +110,6 @@ def build_charger_schedule(scenario: Scenario, stations: Sequence[StationSpec]) 
         eta_dis=table(sessions.eta_dis, 1.0),
         departure_step=departure,
     )
+    for table_ in schedule:
+        table_.setflags(write=False)
+    return schedule

@@ -1,0 +1,104 @@
+"""EVChargingGridEnv on the embedded default ScenarioSet (evsafe.data.scenario_set)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import evsafe  # noqa: F401
+from evsafe.data import ScenarioSet
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+from evsafe.grid.network import RadialNetwork, case33bw
+from evsafe.grid.voltage import LightSimAC
+
+#: docs/calibration.md: without EVs the default days have at most 6 bus-violation steps
+#: per day (pandapower AC, limits 0.95 / 1.05 p.u.).
+CALIBRATED_MAX_BASE_VIOLATIONS_PER_DAY = 6
+
+
+@pytest.fixture(scope="module")
+def scenarios() -> ScenarioSet:
+    return ScenarioSet.default(seed=0)
+
+
+def _policy_day_vvn(env, split, day, charger_action):
+    env.reset(options={"split": split, "day": day})
+    a = np.zeros(env.action_space.shape)
+    a[: env.n_chargers] = charger_action  # +1: every connected EV at full power (projected)
+    a[env.n_chargers:] = -1.0  # no trading (does not change voltages)
+    vvn, unmet = 0, 0.0
+    while True:
+        _, _, terminated, _, info = env.step(a)
+        vvn += info["vvn"]
+        unmet += info["unmet_kwh"]
+        if terminated:
+            return vvn, unmet
+
+
+def test_env_defaults_to_scenarioset_default():
+    env = gym.make("evsafe/EVChargingGrid-v0", scenario_seed=0)
+    base = env.unwrapped
+    assert base.scenarios.source.startswith("embedded default, seed 0")
+    assert base.stations == base.scenarios.stations
+    obs, info = env.reset(seed=0)
+    assert info["split"] == "train" and info["day"].startswith("default-")
+    assert env.observation_space.contains(obs)
+
+
+def test_uncontrolled_charging_violates_more_than_idle_under_ac(scenarios):
+    """All connected EVs at full power vs all chargers idle on every default test day, under
+    the exact AC model: uncontrolled charging adds violations, idle stays within the
+    calibrated base case and never exceeds the no-PV, no-EV base load of the same day."""
+    env = EVChargingGridEnv(scenarios=scenarios, voltage_model="ac")
+    network = RadialNetwork.from_pandapower(case33bw())
+    base_model = LightSimAC(network)
+    full, idle, base = [], [], []
+    for day, sc in enumerate(scenarios.test):
+        vvn_full, unmet_full = _policy_day_vvn(env, "test", day, 1.0)
+        vvn_idle, unmet_idle = _policy_day_vvn(env, "test", day, 0.0)
+        full.append(vvn_full)
+        idle.append(vvn_idle)
+        n_base = 0
+        for m in sc.base_load_multiplier:
+            v = base_model.voltages(network.base_p_kw * m, network.base_q_kvar * m)
+            n_base += int(np.sum(v < 0.95) + np.sum(v > 1.05))
+        base.append(n_base)
+        assert vvn_idle <= n_base  # PV only lifts voltages
+        assert vvn_idle <= CALIBRATED_MAX_BASE_VIOLATIONS_PER_DAY
+        assert vvn_full >= vvn_idle
+        assert unmet_full <= unmet_idle
+    assert sum(full) > sum(idle)
+    assert sum(full) > 0
+
+
+def test_lindistflow_counts_fewer_violations_than_ac(scenarios):
+    """eq. (10) neglects losses and so over-estimates voltages: on the default days it counts
+    no more violations than exact AC (measured: 0 vs 31 bus-steps over the 15 test days under
+    uncontrolled charging; see docs/env.md)."""
+    lin = EVChargingGridEnv(scenarios=scenarios, voltage_model="lindistflow")
+    ac = EVChargingGridEnv(scenarios=scenarios, voltage_model="ac")
+    days = range(min(5, len(scenarios.test)))
+    n_lin = sum(_policy_day_vvn(lin, "test", d, 1.0)[0] for d in days)
+    n_ac = sum(_policy_day_vvn(ac, "test", d, 1.0)[0] for d in days)
+    assert n_lin <= n_ac
+
+
+def test_random_policy_day_bookkeeping_on_default(scenarios):
+    env = EVChargingGridEnv(scenarios=scenarios)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    n_sessions = len(env.scenario.sessions)
+    departed, steps = 0, 0
+    while True:
+        obs, r, terminated, _, info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        assert env.observation_space.contains(obs)
+        net = info["ev_kw"] - info["pv_kw"]
+        np.testing.assert_allclose(net, info["trade_kw"] + info["grid_import_kw"] - info["grid_export_kw"], atol=1e-9)
+        assert r == pytest.approx(-(info["energy_cost"] + info["degradation_cost"] + info["unmet_penalty"]))
+        departed += int(info["departing"].sum())
+        steps += 1
+        if terminated:
+            break
+    assert steps == env.scenario.n_steps
+    assert departed == n_sessions
