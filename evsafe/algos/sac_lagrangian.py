@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -64,6 +66,26 @@ from evsafe.algos.lagrange import LagrangeConfig, LagrangeMultiplier
 from evsafe.algos.policies import MlpPolicy, MultiInputPolicy, SACLagrangianPolicy
 
 SelfSACLagrangian = TypeVar("SelfSACLagrangian", bound="SACLagrangian")
+
+
+@contextmanager
+def _frozen(modules: tuple[th.nn.Module, ...], keep: th.nn.Module) -> Iterator[None]:
+    """Temporarily stop autograd from computing parameter gradients of ``modules``.
+
+    The actor loss differentiates through the critics only to reach the actor; the critics'
+    parameter gradients would be discarded by their next ``zero_grad()`` anyway (as in SB3's SAC),
+    so skipping them changes no number and saves the weight-gradient part of their backward pass.
+    Parameters that also belong to ``keep`` (a features extractor shared with the actor) are left alone.
+    """
+    kept = {id(p) for p in keep.parameters()}
+    params = [p for m in modules for p in m.parameters() if p.requires_grad and id(p) not in kept]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in params:
+            p.requires_grad_(True)
 
 CONSTRAINT_ESTIMATES = ("episode", "critic")
 
@@ -337,8 +359,9 @@ class SACLagrangian(SAC):
             # 4. primal step on eq. (20): minimise E[alpha log pi - min_i Q_i(s, pi(s)) + lambda Q_c(s, pi(s))],
             #    i.e. maximise V_soft (eq. (17)) - lambda J_c, with lambda held fixed (detached).
             lam = self.lagrange.detached()
-            q_pi = th.min(th.cat(self.critic(data.observations, actions_pi), dim=1), dim=1, keepdim=True).values
-            qc_pi = self.policy.cost_value(data.observations, actions_pi)
+            with _frozen((self.critic, self.cost_critic), keep=self.actor):  # gradients flow to the actor only
+                q_pi = th.min(th.cat(self.critic(data.observations, actions_pi), dim=1), dim=1, keepdim=True).values
+                qc_pi = self.policy.cost_value(data.observations, actions_pi)
             actor_loss = (ent_coef * log_prob - q_pi + lam * qc_pi).mean()
             if self.rescale_actor_loss:
                 actor_loss = actor_loss / (1.0 + lam)
