@@ -78,7 +78,7 @@ def default_results():
     from evsafe.data import ScenarioSet
 
     scenarios = ScenarioSet.default(seed=0)
-    days = list(range(4))
+    days = None  # every test day (15)
     orc = oracle()
     res = {
         "uncontrolled": evaluate(uncontrolled(), scenarios, days=days),

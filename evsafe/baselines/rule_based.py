@@ -5,9 +5,9 @@ Per charger with an EV, every step, in this order:
 1. **Must charge.** The power the EV needs now so that charging at full power in every
    remaining step still meets its target: ``p_must = max(0, need - (L - 1) P^ch eta^ch dt) / (eta^ch dt)``
    with ``need = E^dem - E`` (kWh) and ``L`` the steps left before it leaves.
-2. **Cheap or free energy.** Full power when the retail price is at its daily minimum
-   (off-peak) or when the station's PV covers it: the station's PV is shared among its EVs
-   that still need energy, and each takes at least its share.
+2. **Cheap or free energy.** Full power whenever the retail price is below its daily
+   maximum (off-peak and shoulder hours), and at least the EV's share of its station's PV
+   (shared among the station's EVs that still need energy) at any time.
 3. **V2G at the peak.** When the retail price is at its daily maximum and the EV holds more
    than it needs to finish with full-power charging later (``need + P^disch dt / eta^disch <=
    (L - 1) P^ch eta^ch dt``, i.e. it can still meet its demand), it discharges at full power.
@@ -46,8 +46,7 @@ class RuleBasedPolicy:
         self._discharge_kw = np.repeat([s.discharge_kw for s in env.stations], counts).astype(float)
         self._bus = np.array([env.stations[s].bus for s in self._station])
         buy = env.scenario.buy_aud_per_kwh
-        self._off_peak = np.isclose(buy, buy.min())
-        self._peak = np.isclose(buy, buy.max()) & ~self._off_peak
+        self._peak = np.isclose(buy, buy.max()) & ~np.isclose(buy, buy.min())
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         env = self._env
@@ -67,7 +66,7 @@ class RuleBasedPolicy:
         pv = env.scenario.pv_kw[t]
         pv_share = np.where(wants, pv[self._station] / np.maximum(n_wanting[self._station], 1), 0.0)
         p = np.maximum(p_must, np.minimum(pv_share, p_max))
-        if self._off_peak[t]:
+        if not self._peak[t]:
             p = np.where(wants, p_max, p)
         # rule 3: V2G at the price peak while the demand can still be met
         spare = conn & (need + d_max * dt / eta_dis <= later_kwh)

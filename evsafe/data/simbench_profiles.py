@@ -183,9 +183,11 @@ def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
 
 
 #: Default base-load multiplier at each day's peak quarter-hour (``"daily"`` normalisation),
-#: applied to the case33bw nominal loads (P and Q). Chosen with
-#: experiments/calibrate_base_load.py (pandapower AC, 366 SimBench days): without EVs
-#: 2.15 bus-step violations per day on average (at most 6), with all 20 chargers at
-#: 22 kW from 17:00 to 21:00 17.0 per day, and 14 of 32 buses below 0.95 p.u. at a
-#: day's peak step (2 without EVs). Numbers and alternatives in docs/calibration.md.
-DEFAULT_PEAK_LOAD_MULTIPLIER = 0.60
+#: applied to the case33bw nominal loads (P and Q). Chosen for the env's default voltage model
+#: (LinDistFlow) with experiments/calibrate_default_model.py on the 60 train days of
+#: ``ScenarioSet.default(seed=0)``: without EVs 0.00 bus-step violations per day, with
+#: uncontrolled charging of the ACN-fitted sessions 1.53 per day (at most 9); under exact AC
+#: (pandapower, experiments/calibrate_base_load.py, 366 SimBench days) the same value gives
+#: 5.55 per day without EVs and 24.0 with all 20 chargers at 22 kW from 17:00 to 21:00.
+#: Numbers and alternatives in docs/calibration.md.
+DEFAULT_PEAK_LOAD_MULTIPLIER = 0.62
