@@ -19,16 +19,20 @@ from pathlib import Path
 
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, load_config
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent / "training" / "default.yaml"
-
-
 class CLIError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``evsafe: error: ...``, exit status 2)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"evsafe: error: {message}\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="evsafe", description="Safe RL for EV charging on distribution grids.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="evsafe", description="Safe RL for EV charging on distribution grids.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("train", help="train SACL, SAC or DDPG on the grid env")
     p.add_argument("--algo", choices=ALGOS, help="algorithm (default: the config's, else sacl)")
@@ -53,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--voltage-model", choices=("lindistflow", "ac", "pandapower"))
 
     p = sub.add_parser("reproduce", help="the Table I sweep: SACL, SAC, DDPG over seeds plus the reference policies")
-    p.add_argument("--config", help="experiment YAML (default: experiments/table1.yaml's packaged twin)")
+    p.add_argument("--config", help="experiment YAML (default: the built-in settings = experiments/table1.yaml)")
     p.add_argument("--quick", action="store_true", help="small budget that finishes in minutes")
     p.add_argument("--seeds", type=int, help="number of seeds per algorithm")
     p.add_argument("--workers", type=int, default=1, help="parallel runs (local backend)")
@@ -63,9 +67,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-beta-sweep", action="store_true", help="skip the beta in {0, 0.5, 1} sweep (Fig. 4)")
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
     p.add_argument("--out", default="results", help="results folder (default: ./results)")
-
-    p = sub.add_parser("bench", help="measure env and training throughput on this machine")
-    p.add_argument("--quick", action="store_true")
     return parser
 
 
@@ -76,7 +77,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def _config(args: argparse.Namespace) -> ExperimentConfig:
-    config = load_config(args.config) if getattr(args, "config", None) else load_config(DEFAULT_CONFIG)
+    config = load_config(args.config) if getattr(args, "config", None) else ExperimentConfig()
     raw = config.to_dict()
     if getattr(args, "algo", None):
         raw["algo"] = args.algo
@@ -150,19 +151,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_bench(args: argparse.Namespace) -> int:
-    from evsafe.bench import run_all
-
-    run_all(quick=args.quick)
-    return 0
-
-
 COMMANDS = {
     "train": _cmd_train,
     "evaluate": _cmd_evaluate,
     "baseline": _cmd_baseline,
     "reproduce": _cmd_reproduce,
-    "bench": _cmd_bench,
 }
 
 
@@ -174,10 +167,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = " ".join(str(err).split())
         print(f"evsafe: error: {message}", file=sys.stderr)
         return 2
-
-
-def _default_config_dict() -> dict:
-    return ExperimentConfig().to_dict()
 
 
 if __name__ == "__main__":  # pragma: no cover

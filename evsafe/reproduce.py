@@ -28,15 +28,22 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, load_config
+from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict
 
 #: Metric columns of Table I (per policy: the total over the test days).
 TABLE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu")
 POLICY_ORDER: tuple[str, ...] = ("sacl", "sac", "ddpg", "uncontrolled", "rule_based", "oracle")
 BETA_SWEEP: tuple[float, ...] = (0.0, 0.5, 1.0)
 
-#: The packaged experiment templates (same files as experiments/table1*.yaml).
-PACKAGED_CONFIGS = Path(__file__).resolve().parent / "training"
+#: ``--quick``: what changes from the built-in full configuration (experiments/table1.yaml)
+#: so the sweep finishes in minutes on a laptop (same method, smaller budget):
+#: 8 training days per run, a 2-day random warm-up, no periodic evaluation, one seed.
+QUICK_OVERRIDES: dict[str, Any] = {
+    "train": {"episodes": 8, "eval_every_episodes": 0, "checkpoint_every_episodes": 4},
+    "algos": {algo: {"learning_starts": 192} for algo in ALGOS},
+}
+QUICK_SEEDS = 1
+FULL_SEEDS = 3
 
 
 @dataclass(frozen=True)
@@ -96,7 +103,7 @@ def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir:
 
 
 def _default_beta() -> float:
-    from evsafe.envs import EVChargingGridConfig
+    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
 
     return float(EVChargingGridConfig().beta)
 
@@ -124,7 +131,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
             if run_dir.exists():
                 shutil.rmtree(run_dir)  # a run that died before its first checkpoint starts over
             train(config, run_dir)
-    result, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation")
+    result, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation", record_steps=True)
     totals = result.totals
     return {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "run_dir": spec.run_dir,
             "status": "ok", "error": "", **{k: float(v) for k, v in totals.items()}}
@@ -142,12 +149,16 @@ def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
             "status": "failed", "error": error}
 
 
-def quick_config() -> ExperimentConfig:
-    return load_config(PACKAGED_CONFIGS / "table1_quick.yaml")
-
-
-def full_config() -> ExperimentConfig:
-    return load_config(PACKAGED_CONFIGS / "table1.yaml")
+def quick_config(base: ExperimentConfig | None = None) -> ExperimentConfig:
+    """``base`` (default: the built-in full configuration) with :data:`QUICK_OVERRIDES` applied."""
+    raw = (base or ExperimentConfig()).to_dict()
+    for section, values in QUICK_OVERRIDES.items():
+        if section == "algos":
+            for algo, params in values.items():
+                raw["algos"][algo].update(params)
+        else:
+            raw[section].update(values)
+    return config_from_dict(raw, source="quick settings")
 
 
 def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
@@ -157,7 +168,9 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    base = base_config or (quick_config() if options.quick else full_config())
+    base = base_config or ExperimentConfig()
+    if options.quick:
+        base = quick_config(base)
     raw = base.to_dict()
     if options.episodes is not None:
         raw["train"]["episodes"] = options.episodes
@@ -193,7 +206,7 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
 
 
 def _template_seeds(quick: bool) -> int:
-    return 1 if quick else 3
+    return QUICK_SEEDS if quick else FULL_SEEDS
 
 
 def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float, floor_cost: float) -> pd.DataFrame:

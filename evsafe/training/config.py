@@ -19,6 +19,7 @@ the file, as is a value of the wrong type.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import inspect
 from collections.abc import Mapping
@@ -29,6 +30,27 @@ from typing import Any
 import yaml
 
 ALGOS: tuple[str, ...] = ("sacl", "sac", "ddpg")
+
+#: Shared off-policy settings (the paper gives no hyperparameters; these are SB3's SAC defaults
+#: except a buffer that holds every step of 100 training days (9,600) and a warm-up of 10 days
+#: (960 steps) of random actions). Two hidden layers of 256 ReLU units (paper: two hidden layers, ReLU).
+def _common() -> dict[str, Any]:
+    return {"learning_rate": 3.0e-4, "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256,
+            "tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "net_arch": [256, 256]}
+
+
+#: Built-in hyperparameters per algorithm (rl-zoo style); ``algos.<name>`` in a YAML file
+#: overrides them key by key.
+#: ``cost_limit`` (SACL's ``d``, a "small tolerance" in the paper): 0.25 cost units per day, i.e.
+#: one bus-step violation every two days at beta = 0.5. The default scenarios have no violation
+#: without EVs and 1.53 per day (cost about 0.77) under uncontrolled charging
+#: (docs/calibration.md), so the constraint binds.
+DEFAULT_ALGOS: dict[str, dict[str, Any]] = {
+    "sacl": {**_common(), "ent_coef": "auto", "cost_limit": 0.25, "lambda_init": 0.0, "lambda_lr": 0.05,
+             "constraint_estimate": "episode", "cost_window_episodes": 5},
+    "sac": {**_common(), "ent_coef": "auto"},
+    "ddpg": {**_common(), "learning_rate": 1.0e-3, "action_noise_sigma": 0.1},
+}
 
 #: Keys of ``algos.<name>`` that evsafe interprets itself instead of passing to SB3.
 EXTRA_ALGO_KEYS: dict[str, frozenset[str]] = {
@@ -118,7 +140,8 @@ class ExperimentConfig:
     env: Mapping[str, Any] = field(default_factory=dict)
     data: DataConfig = field(default_factory=DataConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
-    algos: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    algos: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=lambda: copy.deepcopy(DEFAULT_ALGOS))
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -199,7 +222,7 @@ def _typed(cls, data: Any, where: str):
 
 def validate_env_params(params: Mapping[str, Any], where: str = "env") -> None:
     """Reject env keys that :class:`evsafe.envs.EVChargingGridConfig` does not have."""
-    from evsafe.envs import EVChargingGridConfig
+    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
 
     known = {f.name for f in dataclasses.fields(EVChargingGridConfig)}
     for key in params:
@@ -239,10 +262,22 @@ def config_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Experime
             env=dict(env),
             data=_typed(DataConfig, raw.get("data"), "data"),
             train=_typed(TrainConfig, raw.get("train"), "train"),
-            algos={str(k): dict(v or {}) for k, v in algos.items()},
+            algos=_merge_algos(algos),
         )
     except (ValueError, TypeError) as err:
         raise ValueError(f"{source}: {err}") from None
+
+
+def _merge_algos(overrides: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Built-in hyperparameters with ``overrides`` applied key by key (unknown algorithms rejected)."""
+    merged = copy.deepcopy(DEFAULT_ALGOS)
+    for algo, params in overrides.items():
+        if algo not in ALGOS:
+            raise ValueError(f"algos.{algo}: unknown algorithm (choose from {', '.join(ALGOS)})")
+        if params is not None and not isinstance(params, Mapping):
+            raise ValueError(f"algos.{algo}: expected a mapping of hyperparameters, got {type(params).__name__}")
+        merged[algo].update(params or {})
+    return merged
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

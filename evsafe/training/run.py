@@ -97,7 +97,7 @@ def make_env(config: ExperimentConfig, scenarios, split: str = "train", days: Se
         voltage_model: override of ``config.env["voltage_model"]`` (evaluation under another model).
     """
     from evsafe.algos import CostPenaltyReward
-    from evsafe.envs import EVChargingGridEnv
+    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
     env_kwargs = {k: v for k, v in config.env.items() if k != "stations"}
     stations = _stations(config)

@@ -1,0 +1,142 @@
+"""The paper's figures from a results folder written by :func:`evsafe.reproduce.reproduce`.
+
+* ``fig2_reward_convergence.png`` (paper Fig. 2): training-episode reward (AUD, the env's
+  reward before any cost penalty) per algorithm, mean and min-max band over seeds, smoothed
+  with a moving average of ``smooth`` episodes.
+* ``fig3_station_power.png`` (paper Fig. 3): net power of one charging station over a test
+  day under SACL (kW; positive = import), with its PV (kW) and the buy / sell prices (AUD/kWh).
+* ``fig4_vva_histogram.png`` (paper Fig. 4): histogram of the voltage-violation amounts
+  (``max(0, v - V_upper) + max(0, V_lower - v)`` of each violating bus-step, p.u.) on the
+  test days for SACL trained with beta in {0, 0.5, 1}.
+
+Every figure reads only files of the results folder (``runs.csv``, each run's
+``episodes.csv`` and ``evaluation/steps.csv`` / ``voltages.npy``), so the notebook
+``notebooks/compare.ipynb`` can redraw them from a finished sweep.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+ALGO_LABELS = {"sacl": "SACL", "sac": "SAC (penalty)", "ddpg": "DDPG (penalty)"}
+
+
+def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
+    if n <= 1 or len(x) < 2:
+        return x
+    n = min(n, len(x))
+    c = np.cumsum(np.insert(x, 0, 0.0))
+    head = c[1:n] / np.arange(1, n)
+    return np.concatenate([head, (c[n:] - c[:-n]) / n])
+
+
+def convergence_curves(runs: pd.DataFrame, beta: float) -> dict[str, np.ndarray]:
+    """Per algorithm: episode rewards, shape ``(n_seeds, n_episodes)`` (runs at ``beta`` that finished)."""
+    curves: dict[str, np.ndarray] = {}
+    ok = runs[(runs["status"] == "ok") & np.isclose(runs["beta"], beta)]
+    for algo, group in ok.groupby("algo", sort=False):
+        rewards = [pd.read_csv(Path(d) / "episodes.csv")["reward_aud"].to_numpy() for d in group["run_dir"]]
+        n = min(len(r) for r in rewards)
+        curves[str(algo)] = np.stack([r[:n] for r in rewards])
+    return curves
+
+
+def plot_reward_convergence(runs: pd.DataFrame, beta: float, path: Path, smooth: int = 5) -> Path:
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for algo, r in convergence_curves(runs, beta).items():
+        sm = np.stack([_moving_average(row, smooth) for row in r])
+        ep = np.arange(1, sm.shape[1] + 1)
+        ax.plot(ep, sm.mean(axis=0), label=f"{ALGO_LABELS.get(algo, algo)} ({len(r)} seeds)")
+        if len(r) > 1:
+            ax.fill_between(ep, sm.min(axis=0), sm.max(axis=0), alpha=0.2)
+    ax.set_xlabel("training episode (one day)")
+    ax.set_ylabel("episode reward (AUD)")
+    ax.set_title("Reward convergence")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_station_power(steps: pd.DataFrame, path: Path, day: int = 0, station: int = 0, label: str = "SACL") -> Path:
+    d = steps[steps["day_index"] == day]
+    if d.empty:
+        raise ValueError(f"figure 3: no recorded steps for test day {day}")
+    hours = d["hour"].to_numpy()
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    ax.step(hours, d[f"station_net_kw_s{station}"], where="post", label=f"net power ({label})")
+    ax.step(hours, d[f"pv_kw_s{station}"], where="post", label="PV", color="tab:orange")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("hour of day")
+    ax.set_ylabel("power (kW, + = import)")
+    ax2 = ax.twinx()
+    ax2.step(hours, d["buy_aud_per_kwh"], where="post", color="tab:red", ls="--", label="buy price")
+    ax2.step(hours, d["sell_aud_per_kwh"], where="post", color="tab:green", ls="--", label="sell price")
+    ax2.set_ylabel("price (AUD/kWh)")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], loc="upper left", fontsize=8)
+    ax.set_title(f"Station {station} on test day {day}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def violation_amounts(voltages: np.ndarray, v_lower: float, v_upper: float) -> np.ndarray:
+    """Violation amount of every violating bus-step, p.u. (eq. 14 per bus), 1-D."""
+    amount = np.maximum(voltages - v_upper, 0.0) + np.maximum(v_lower - voltages, 0.0)
+    return amount[amount > 0]
+
+
+def plot_vva_histogram(amounts: dict[float, np.ndarray], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    nonempty = [a for a in amounts.values() if a.size]
+    top = max((a.max() for a in nonempty), default=1e-3)
+    bins = np.linspace(0.0, top, 21)
+    for beta, a in sorted(amounts.items()):
+        ax.hist(a, bins=bins, alpha=0.5, label=f"beta = {beta:g} ({a.size} violations)")
+    ax.set_xlabel("voltage violation amount per bus-step (p.u.)")
+    ax.set_ylabel("frequency")
+    ax.set_title("Voltage violation amounts, SACL on the test days")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> list[Path]:
+    """Draw the three figures into ``out_dir`` from the finished runs of a sweep."""
+    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
+
+    out = Path(out_dir)
+    env_cfg = EVChargingGridConfig(**{k: v for k, v in config.env.items() if k != "stations"})
+    beta = float(env_cfg.beta)
+    paths = [plot_reward_convergence(runs, beta, out / "fig2_reward_convergence.png")]
+    ok = runs[runs["status"] == "ok"]
+    sacl = ok[(ok["algo"] == "sacl") & np.isclose(ok["beta"], beta)].sort_values("seed")
+    if sacl.empty:
+        raise ValueError("figures: no finished SACL run to draw figure 3 from")
+    steps = pd.read_csv(_evaluation_dir(sacl.iloc[0]["run_dir"]) / "steps.csv")
+    paths.append(plot_station_power(steps, out / "fig3_station_power.png"))
+    amounts = {}
+    for b, group in ok[ok["algo"] == "sacl"].groupby("beta"):
+        run_dir = group.sort_values("seed").iloc[0]["run_dir"]
+        volts = np.load(_evaluation_dir(run_dir) / "voltages.npy")
+        amounts[float(b)] = violation_amounts(volts, env_cfg.v_lower, env_cfg.v_upper)
+    paths.append(plot_vva_histogram(amounts, out / "fig4_vva_histogram.png"))
+    return paths
+
+
+def _evaluation_dir(run_dir: str | Path) -> Path:
+    return Path(run_dir) / "evaluation"

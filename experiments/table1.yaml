@@ -1,0 +1,67 @@
+# Table I of the paper: the built-in settings of `evsafe train` and `evsafe reproduce`, written out.
+# `evsafe reproduce --config experiments/table1.yaml` is the same run as `evsafe reproduce`
+# (tests/test_cli.py keeps this file equal to the built-in defaults). `--quick` lowers only the
+# budget (evsafe.reproduce.QUICK_OVERRIDES). Units: cost_penalty_mu in AUD per unit of safety cost;
+# env: fields of evsafe.envs.EVChargingGridConfig, {} = its defaults (lindistflow, beta 0.5,
+# limits 0.95 / 1.05 p.u., sigma 1.0 AUD/kWh); train in episodes of one day (96 steps of 0.25 h).
+algo: sacl
+seed: 0
+cost_penalty_mu: 10.0
+env: {}
+data:
+  dir: null
+  sessions: null
+  prices: null
+  solar: null
+  split_seed: 0
+train:
+  episodes: 100
+  timesteps: null
+  eval_every_episodes: 10
+  eval_days: null
+  checkpoint_every_episodes: 10
+algos:
+  sacl:
+    learning_rate: 0.0003
+    buffer_size: 100000
+    learning_starts: 960
+    batch_size: 256
+    tau: 0.005
+    gamma: 0.99
+    train_freq: 1
+    gradient_steps: 1
+    net_arch:
+    - 256
+    - 256
+    ent_coef: auto
+    cost_limit: 0.25
+    lambda_init: 0.0
+    lambda_lr: 0.05
+    constraint_estimate: episode
+    cost_window_episodes: 5
+  sac:
+    learning_rate: 0.0003
+    buffer_size: 100000
+    learning_starts: 960
+    batch_size: 256
+    tau: 0.005
+    gamma: 0.99
+    train_freq: 1
+    gradient_steps: 1
+    net_arch:
+    - 256
+    - 256
+    ent_coef: auto
+  ddpg:
+    learning_rate: 0.001
+    buffer_size: 100000
+    learning_starts: 960
+    batch_size: 256
+    tau: 0.005
+    gamma: 0.99
+    train_freq: 1
+    gradient_steps: 1
+    net_arch:
+    - 256
+    - 256
+    action_noise_sigma: 0.1
