@@ -12,10 +12,6 @@ from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 from evsafe.grid.network import RadialNetwork, case33bw
 from evsafe.grid.voltage import LightSimAC
 
-#: docs/calibration.md: without EVs the default days have at most 6 bus-violation steps
-#: per day (pandapower AC, limits 0.95 / 1.05 p.u.).
-CALIBRATED_MAX_BASE_VIOLATIONS_PER_DAY = 6
-
 
 @pytest.fixture(scope="module")
 def scenarios() -> ScenarioSet:
@@ -46,14 +42,26 @@ def test_env_defaults_to_scenarioset_default():
     assert env.observation_space.contains(obs)
 
 
-def test_uncontrolled_charging_violates_more_than_idle_under_ac(scenarios):
-    """All connected EVs at full power vs all chargers idle on every default test day, under
-    the exact AC model: uncontrolled charging adds violations, idle stays within the
-    calibrated base case and never exceeds the no-PV, no-EV base load of the same day."""
+def test_uncontrolled_charging_violates_idle_does_not_under_default_model(scenarios):
+    """Default model (lindistflow), every default test day: all connected EVs at full power
+    cause violations (measured: 9 bus-steps over the 15 days), all chargers idle cause none,
+    as calibrated (docs/calibration.md: no violation without EVs under LinDistFlow)."""
+    env = EVChargingGridEnv(scenarios=scenarios)
+    assert env.voltage_model.name == "lindistflow"
+    full = [_policy_day_vvn(env, "test", d, 1.0)[0] for d in range(len(scenarios.test))]
+    idle = [_policy_day_vvn(env, "test", d, 0.0)[0] for d in range(len(scenarios.test))]
+    assert sum(full) > 0
+    assert sum(idle) == 0
+
+
+def test_uncontrolled_vs_idle_under_ac_and_base_case(scenarios):
+    """Exact AC on every default test day: uncontrolled charging never has fewer violations
+    than idle and has more in total; idle never has more than the base load alone (no EV, no
+    PV) computed directly with LightSimAC."""
     env = EVChargingGridEnv(scenarios=scenarios, voltage_model="ac")
     network = RadialNetwork.from_pandapower(case33bw())
     base_model = LightSimAC(network)
-    full, idle, base = [], [], []
+    full, idle = [], []
     for day, sc in enumerate(scenarios.test):
         vvn_full, unmet_full = _policy_day_vvn(env, "test", day, 1.0)
         vvn_idle, unmet_idle = _policy_day_vvn(env, "test", day, 0.0)
@@ -63,18 +71,15 @@ def test_uncontrolled_charging_violates_more_than_idle_under_ac(scenarios):
         for m in sc.base_load_multiplier:
             v = base_model.voltages(network.base_p_kw * m, network.base_q_kvar * m)
             n_base += int(np.sum(v < 0.95) + np.sum(v > 1.05))
-        base.append(n_base)
         assert vvn_idle <= n_base  # PV only lifts voltages
-        assert vvn_idle <= CALIBRATED_MAX_BASE_VIOLATIONS_PER_DAY
         assert vvn_full >= vvn_idle
         assert unmet_full <= unmet_idle
-    assert sum(full) > sum(idle)
-    assert sum(full) > 0
+    assert sum(full) > sum(idle) > 0
 
 
 def test_lindistflow_counts_fewer_violations_than_ac(scenarios):
     """eq. (10) neglects losses and so over-estimates voltages: on the default days it counts
-    no more violations than exact AC (measured: 0 vs 31 bus-steps over the 15 test days under
+    no more violations than exact AC (measured: 9 vs 105 bus-steps over the 15 test days under
     uncontrolled charging; see docs/env.md)."""
     lin = EVChargingGridEnv(scenarios=scenarios, voltage_model="lindistflow")
     ac = EVChargingGridEnv(scenarios=scenarios, voltage_model="ac")

@@ -426,7 +426,8 @@ class EVChargingGridEnv(gym.Env):
                 f"action must have {self.n_chargers + self.n_stations} entries "
                 f"({self.n_chargers} chargers + {self.n_stations} stations), got shape {np.shape(action)}"
             )
-        if not np.isfinite(a).all():
+        a_abs_max = float(np.abs(a).max())  # NaN / inf propagate into the max
+        if not math.isfinite(a_abs_max):
             raise ValueError(f"action contains non-finite values at indices {np.flatnonzero(~np.isfinite(a)).tolist()}")
         cfg, sch, t, dt = self.config, self.schedule, self.t, self.dt_h
         a_ch, a_tr = a[: self.n_chargers], a[self.n_chargers:]
@@ -452,9 +453,12 @@ class EVChargingGridEnv(gym.Env):
         ev_kw = self._station_of_charger @ p_kw
         net_kw = ev_kw - pv_kw
         fraction = 0.5 * (a_tr + 1.0)
-        fraction_clipped = np.minimum(np.maximum(fraction, 0.0), 1.0)
-        trade_action_clipped = float(np.abs(fraction - fraction_clipped).sum())
-        trade_kw, matched_kw = physics.match_trades_kw(net_kw, fraction_clipped)
+        trade_action_clipped = 0.0
+        if a_abs_max > 1.0:  # outside the action box: clip the trading fractions, report it
+            clipped_fraction = np.minimum(np.maximum(fraction, 0.0), 1.0)
+            trade_action_clipped = float(np.abs(fraction - clipped_fraction).sum())
+            fraction = clipped_fraction
+        trade_kw, matched_kw = physics.match_trades_kw(net_kw, fraction)
         import_kw, export_kw = physics.grid_exchange_kw(net_kw, trade_kw)
         buy, sell = float(self._buy[t]), float(self._sell[t])
         energy_cost = physics.energy_cost_aud(import_kw, export_kw, buy, sell, dt)  # eq. (12)

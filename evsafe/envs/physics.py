@@ -143,7 +143,7 @@ def energy_cost_aud(
     ``sum_n (p^G2V_n kappa^buy - (p^V2G_n + p^PVG_n) kappa^sell) dt`` with ``p^G2V`` the grid
     import and ``p^V2G + p^PVG`` the grid export of each station. Inter-station trade payments
     cancel in this system cost (paper, after eq. 12)."""
-    return float((import_kw.sum() * buy_aud_per_kwh - export_kw.sum() * sell_aud_per_kwh) * dt_h)
+    return float((import_kw * buy_aud_per_kwh - export_kw * sell_aud_per_kwh).sum() * dt_h)
 
 
 def station_costs_aud(
