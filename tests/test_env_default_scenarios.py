@@ -107,3 +107,13 @@ def test_random_policy_day_bookkeeping_on_default(scenarios):
             break
     assert steps == env.scenario.n_steps
     assert departed == n_sessions
+
+
+def test_config_stations_must_match_the_scenario_set(scenarios):
+    from evsafe.grid import StationSpec
+
+    moved = (StationSpec(bus=9),) + tuple(scenarios.stations[1:])
+    with pytest.raises(ValueError, match="differ from the scenario set"):
+        EVChargingGridEnv(scenarios=scenarios, stations=moved)
+    env = EVChargingGridEnv(scenarios=scenarios, stations=tuple(scenarios.stations))
+    assert env.n_chargers == 20 and env.n_stations == 4
