@@ -19,6 +19,7 @@ from pathlib import Path
 
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, load_config
 
+
 class CLIError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
@@ -120,8 +121,8 @@ def _next_run_dir(root: Path, stem: str) -> Path:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from evsafe.evaluation import evaluate_run
 
-    result, out = evaluate_run(args.model, voltage_model=args.voltage_model, out_dir=args.out)
-    print(result.to_markdown())
+    _, out = evaluate_run(args.model, voltage_model=args.voltage_model, out_dir=args.out)
+    print((out / "table.md").read_text().rstrip())
     print(f"tables written to {out}")
     return 0
 
@@ -131,8 +132,8 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 
     config = _config(args)
     out = Path(args.out) if args.out else Path("results") / "baselines" / args.policy
-    result = evaluate_baseline(args.policy, config, voltage_model=args.voltage_model, out_dir=out)
-    print(result.to_markdown())
+    evaluate_baseline(args.policy, config, voltage_model=args.voltage_model, out_dir=out)
+    print((out / "table.md").read_text().rstrip())
     print(f"tables written to {out}")
     return 0
 

@@ -37,9 +37,9 @@ BETA_SWEEP: tuple[float, ...] = (0.0, 0.5, 1.0)
 
 #: ``--quick``: what changes from the built-in full configuration (experiments/table1.yaml)
 #: so the sweep finishes in minutes on a laptop (same method, smaller budget):
-#: 8 training days per run, a 2-day random warm-up, no periodic evaluation, one seed.
+#: 20 training days per run, a 2-day random warm-up, no periodic evaluation, one seed.
 QUICK_OVERRIDES: dict[str, Any] = {
-    "train": {"episodes": 8, "eval_every_episodes": 0, "checkpoint_every_episodes": 4},
+    "train": {"episodes": 20, "eval_every_episodes": 0, "checkpoint_every_episodes": 10},
     "algos": {algo: {"learning_starts": 192} for algo in ALGOS},
 }
 QUICK_SEEDS = 1

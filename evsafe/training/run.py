@@ -187,17 +187,29 @@ class EpisodeMetricsCallback(BaseCallback):
 
 
 class CheckpointWithBuffer(BaseCallback):
-    """Saves model and replay buffer every ``every`` steps and updates ``run.json``."""
+    """Saves model and replay buffer every ``every`` steps and updates ``run.json``.
+
+    The save happens at the end of a rollout, after SB3 has stored the rollout's transitions
+    (``on_step`` runs before the last transition is added), so a checkpoint's replay buffer
+    holds every step up to ``num_timesteps``; resuming loses no transition.
+    """
 
     def __init__(self, run_dir: Path, every: int):
         super().__init__()
         self.run_dir = Path(run_dir)
         self.every = every
+        self._next = every
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.every + 1) * self.every
 
     def _on_step(self) -> bool:
-        if self.every > 0 and self.num_timesteps % self.every == 0:
-            save_checkpoint(self.model, self.run_dir)
         return True
+
+    def _on_rollout_end(self) -> None:
+        if self.num_timesteps >= self._next:
+            save_checkpoint(self.model, self.run_dir)
+            self._next = (self.num_timesteps // self.every + 1) * self.every
 
 
 def save_checkpoint(model: BaseAlgorithm, run_dir: Path) -> Path:

@@ -1,0 +1,168 @@
+"""End to end through the ``evsafe`` command line on a tiny budget, and its error paths."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from evsafe.cli import main
+from evsafe.training.config import ExperimentConfig, load_config
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: Small networks and a 1-day warm-up so a training episode takes about a second.
+TINY = {
+    "train": {"episodes": 2, "eval_every_episodes": 1, "eval_days": 1, "checkpoint_every_episodes": 1},
+    "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 2000}
+              for a in ("sacl", "sac", "ddpg")},
+}
+
+
+@pytest.fixture
+def tiny_config(tmp_path) -> Path:
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(TINY))
+    return path
+
+
+def _error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err  # one line, no traceback
+    return err
+
+
+@pytest.mark.parametrize("algo", ["sacl", "sac", "ddpg"])
+def test_train_writes_model_tensorboard_and_config_then_evaluate(algo, tmp_path, tiny_config, capsys):
+    run = tmp_path / algo
+    assert main(["train", "--algo", algo, "--config", str(tiny_config), "--out", str(run), "--no-progress",
+                 "--seed", "3", "--beta", "0.25"]) == 0
+    assert (run / "model.zip").is_file()
+    assert list((run / "tb").rglob("events.out.tfevents.*"))
+    config = load_config(run / "config.yaml")
+    assert config.algo == algo and config.seed == 3 and config.env["beta"] == 0.25
+    episodes = pd.read_csv(run / "episodes.csv")
+    assert list(episodes["timesteps"]) == [96, 192]
+    assert json.loads((run / "run.json").read_text())["finished"] is True
+
+    from evsafe.training.run import load_model
+
+    model = load_model(run)
+    assert type(model).__name__ == {"sacl": "SACLagrangian", "sac": "SAC", "ddpg": "DDPG"}[algo]
+
+    capsys.readouterr()
+    assert main(["evaluate", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert f"| {algo} |" in out
+    days = pd.read_csv(run / "evaluation" / "lindistflow" / "days.csv")
+    assert len(days) == 15  # every test day of the default scenarios
+
+
+def test_resume_continues_from_the_last_checkpoint(tmp_path, tiny_config, monkeypatch):
+    from evsafe.training import run as run_mod
+
+    run = tmp_path / "interrupted"
+    original = run_mod.EpisodeMetricsCallback._on_step
+
+    def crash_after_first_day(self):
+        if self.num_timesteps > 150:
+            raise KeyboardInterrupt("simulated crash")
+        return original(self)
+
+    monkeypatch.setattr(run_mod.EpisodeMetricsCallback, "_on_step", crash_after_first_day)
+    with pytest.raises(KeyboardInterrupt):
+        main(["train", "--algo", "sacl", "--config", str(tiny_config), "--out", str(run), "--no-progress"])
+    status = json.loads((run / "run.json").read_text())
+    assert status["finished"] is False and status["completed_timesteps"] == 96
+    monkeypatch.setattr(run_mod.EpisodeMetricsCallback, "_on_step", original)
+
+    assert main(["train", "--resume", str(run), "--no-progress"]) == 0
+    status = json.loads((run / "run.json").read_text())
+    assert status["finished"] is True and status["completed_timesteps"] == 192
+    assert list(pd.read_csv(run / "episodes.csv")["timesteps"]) == [96, 192]
+    # the replay buffer saved at the end holds the transitions from before the crash too
+    from evsafe.algos import SACLagrangian
+
+    model = SACLagrangian.load(run / "checkpoints" / "model_192_steps.zip", device="cpu")
+    model.load_replay_buffer(run / "checkpoints" / "replay_buffer_192_steps.pkl")
+    assert model.replay_buffer.size() == 192
+
+
+def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
+    out = tmp_path / "results"
+    assert main(["reproduce", "--quick", "--config", str(tiny_config), "--episodes", "1", "--seeds", "1",
+                 "--out", str(out)]) == 0
+    table = pd.read_csv(out / "table1.csv")
+    assert list(table["policy"]) == ["sacl", "sac", "ddpg", "uncontrolled", "rule_based", "oracle"]
+    for col in ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "cost_aud_std", "seeds", "oracle_gap"):
+        assert col in table.columns
+    oracle = table.set_index("policy").loc["oracle"]
+    assert oracle["oracle_gap"] == 0.0
+    assert (table["oracle_gap"] >= -1e-6).all()  # the oracle is a lower bound of every policy
+    for fig in ("fig2_reward_convergence.png", "fig3_station_power.png", "fig4_vva_histogram.png"):
+        assert (out / fig).stat().st_size > 1000
+    assert "| sacl |" in (out / "table1.md").read_text()
+    runs = pd.read_csv(out / "runs.csv")
+    assert sorted(runs["beta"].unique()) == [0.0, 0.5, 1.0] and (runs["status"] == "ok").all()
+
+
+def test_experiments_table1_yaml_is_the_builtin_default():
+    assert load_config(REPO / "experiments" / "table1.yaml") == ExperimentConfig()
+
+
+def test_wrong_algo_name(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--algo", "ppo"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'ppo'" in _error(capsys)
+
+
+def test_missing_data_dir(tmp_path, capsys):
+    assert main(["train", "--data-dir", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")]) == 2
+    assert "data.dir" in _error(capsys) and "is not a directory" in capsys.readouterr().err + "is not a directory"
+
+
+def test_unreadable_and_invalid_configs(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("train: [unclosed\n")
+    assert main(["train", "--config", str(bad)]) == 2
+    assert "not valid YAML" in _error(capsys)
+    unknown = tmp_path / "unknown.yaml"
+    unknown.write_text("train:\n  episodez: 3\n")
+    assert main(["train", "--config", str(unknown)]) == 2
+    assert "train.episodez: unknown key" in _error(capsys)
+    hyper = tmp_path / "hyper.yaml"
+    hyper.write_text("algos:\n  sac:\n    learning_rat: 0.1\n")
+    assert main(["train", "--config", str(hyper)]) == 2
+    assert "algos.sac.learning_rat: unknown hyperparameter" in _error(capsys)
+    env = tmp_path / "env.yaml"
+    env.write_text("env:\n  betta: 0.3\n")
+    assert main(["train", "--config", str(env)]) == 2
+    assert "env.betta: unknown env setting" in _error(capsys)
+    assert main(["train", "--config", str(tmp_path / "missing.yaml")]) == 2
+    assert "does not exist" in _error(capsys)
+
+
+def test_a_folder_that_is_not_a_run(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path)]) == 2
+    assert "not an evsafe run folder" in _error(capsys)
+    assert main(["train", "--resume", str(tmp_path)]) == 2
+    assert "not an evsafe run folder" in _error(capsys)
+
+
+def test_compare_notebook_runs_on_a_quick_sweep(tmp_path, tiny_config, monkeypatch):
+    nbformat = pytest.importorskip("nbformat", reason="the dev extra (nbformat, nbclient) is not installed")
+    nbclient = pytest.importorskip("nbclient", reason="the dev extra (nbformat, nbclient) is not installed")
+    out = tmp_path / "results"
+    assert main(["reproduce", "--quick", "--config", str(tiny_config), "--episodes", "1", "--out", str(out)]) == 0
+    notebook = nbformat.read(REPO / "notebooks" / "compare.ipynb", as_version=4)
+    monkeypatch.setenv("EVSAFE_RESULTS", str(out))
+    client = nbclient.NotebookClient(notebook, timeout=300, kernel_name="python3",
+                                     resources={"metadata": {"path": str(REPO / "notebooks")}})
+    client.execute()
+    printed = "".join(o.get("text", "") for c in notebook.cells if c.cell_type == "code" for o in c.outputs)
+    assert "training runs" in printed and "violating bus-steps" in printed
+    assert (out / "nb_fig4.png").exists()
