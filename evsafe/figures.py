@@ -115,27 +115,42 @@ def plot_vva_histogram(amounts: dict[float, np.ndarray], path: Path) -> Path:
     return path
 
 
-def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> list[Path]:
-    """Draw the three figures into ``out_dir`` from the finished runs of a sweep."""
+def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> dict[str, str]:
+    """Draw the three figures into ``out_dir`` from the finished runs of a sweep.
+
+    Returns ``{figure file: "written" or the reason it could not be drawn}``; a figure whose
+    runs all failed is reported, not silently skipped.
+    """
     from evsafe.envs.ev_charging_grid import EVChargingGridConfig
 
     out = Path(out_dir)
     env_cfg = EVChargingGridConfig(**{k: v for k, v in config.env.items() if k != "stations"})
     beta = float(env_cfg.beta)
-    paths = [plot_reward_convergence(runs, beta, out / "fig2_reward_convergence.png")]
-    ok = runs[runs["status"] == "ok"]
-    sacl = ok[(ok["algo"] == "sacl") & np.isclose(ok["beta"], beta)].sort_values("seed")
-    if sacl.empty:
-        raise ValueError("figures: no finished SACL run to draw figure 3 from")
-    steps = pd.read_csv(_evaluation_dir(sacl.iloc[0]["run_dir"]) / "steps.csv")
-    paths.append(plot_station_power(steps, out / "fig3_station_power.png"))
+    report: dict[str, str] = {}
+    ok = runs[runs["status"] == "ok"] if len(runs) else runs
+    if len(ok):
+        plot_reward_convergence(runs, beta, out / "fig2_reward_convergence.png")
+        report["fig2_reward_convergence.png"] = "written"
+    else:
+        report["fig2_reward_convergence.png"] = "no training run finished"
+    sacl = ok[(ok["algo"] == "sacl") & np.isclose(ok["beta"], beta)].sort_values("seed") if len(ok) else ok
+    if len(sacl):
+        steps = pd.read_csv(_evaluation_dir(sacl.iloc[0]["run_dir"]) / "steps.csv")
+        plot_station_power(steps, out / "fig3_station_power.png")
+        report["fig3_station_power.png"] = "written"
+    else:
+        report["fig3_station_power.png"] = f"no SACL run at beta = {beta:g} finished"
     amounts = {}
-    for b, group in ok[ok["algo"] == "sacl"].groupby("beta"):
+    for b, group in (ok[ok["algo"] == "sacl"].groupby("beta") if len(ok) else []):
         run_dir = group.sort_values("seed").iloc[0]["run_dir"]
         volts = np.load(_evaluation_dir(run_dir) / "voltages.npy")
         amounts[float(b)] = violation_amounts(volts, env_cfg.v_lower, env_cfg.v_upper)
-    paths.append(plot_vva_histogram(amounts, out / "fig4_vva_histogram.png"))
-    return paths
+    if amounts:
+        plot_vva_histogram(amounts, out / "fig4_vva_histogram.png")
+        report["fig4_vva_histogram.png"] = "written"
+    else:
+        report["fig4_vva_histogram.png"] = "no SACL run finished"
+    return report
 
 
 def _evaluation_dir(run_dir: str | Path) -> Path:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -201,7 +202,9 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
 
     from evsafe.figures import make_figures
 
-    make_figures(out_dir, runs, base)
+    for figure, status in make_figures(out_dir, runs, base).items():
+        if status != "written":
+            warnings.warn(f"{figure} not drawn: {status} (see runs.csv)", stacklevel=2)
     return markdown
 
 

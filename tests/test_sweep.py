@@ -1,0 +1,68 @@
+"""Sweep backends: local and Ray give byte-identical tables; failed runs are retried, then reported."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from evsafe.reproduce import ReproduceOptions, reproduce
+from evsafe.sweep import map_runs
+from evsafe.training.config import load_config
+
+TINY = {
+    "train": {"episodes": 1, "eval_every_episodes": 0, "checkpoint_every_episodes": 0},
+    "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 500}
+              for a in ("sacl", "sac", "ddpg")},
+}
+
+
+def _config(tmp_path: Path, **algo_overrides):
+    raw = yaml.safe_load(yaml.safe_dump(TINY))
+    for algo, params in algo_overrides.items():
+        raw["algos"][algo].update(params)
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return load_config(path)
+
+
+def test_map_runs_rejects_bad_backend_and_workers():
+    with pytest.raises(ValueError, match="unknown sweep backend 'slurm'"):
+        map_runs(str, [1], backend="slurm")
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        map_runs(str, [1], workers=0)
+
+
+def test_local_process_pool_keeps_spec_order():
+    assert map_runs(_square, [3, 1, 2], backend="local", workers=2) == [{"x": 9}, {"x": 1}, {"x": 4}]
+
+
+def _square(x: int) -> dict:
+    return {"x": x * x}
+
+
+def test_failed_run_is_retried_once_then_reported(tmp_path):
+    config = _config(tmp_path, sacl={"cost_limit": -1.0})  # SACLagrangian refuses a negative limit
+    out = tmp_path / "res"
+    reproduce(ReproduceOptions(seeds=1, beta_sweep=False), out_dir=out, base_config=config)
+    runs = pd.read_csv(out / "runs.csv")
+    failed = runs[runs["algo"] == "sacl"].iloc[0]
+    assert failed["status"] == "failed" and "cost_limit" in failed["error"]
+    table = pd.read_csv(out / "table1.csv").set_index("policy")
+    assert table.loc["sacl", "failed"] == 1 and table.loc["sacl", "seeds"] == 0
+    assert table.loc["sac", "seeds"] == 1 and table.loc["sac", "failed"] == 0
+    assert "(1 failed)" in (out / "table1.md").read_text()
+
+
+def test_ray_and_local_backends_write_identical_tables(tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
+    config = _config(tmp_path)
+    local, ray_out = tmp_path / "local", tmp_path / "ray"
+    reproduce(ReproduceOptions(seeds=1, beta_sweep=False), out_dir=local, base_config=config)
+    reproduce(ReproduceOptions(seeds=1, beta_sweep=False, backend="ray", workers=2), out_dir=ray_out,
+              base_config=config)
+    assert (local / "table1.csv").read_bytes() == (ray_out / "table1.csv").read_bytes()
+    runs = pd.read_csv(ray_out / "runs.csv")
+    assert (runs["status"] == "ok").all() and len(runs) == 3
