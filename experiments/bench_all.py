@@ -1,0 +1,66 @@
+"""All benchmarks in one run on the current machine (not a test: it prints measured numbers).
+
+1. Env steps per second per voltage model and the speed-up over pandapower
+   (``experiments/bench_env.py``).
+2. Training steps per second of SAC and SACLagrangian on the grid env and their ratio
+   (``experiments/bench_algos.py``).
+3. Wall time of ``evsafe reproduce --quick`` with 1 and 2 workers on the local process pool
+   and on a local Ray instance, and the 1 -> 2 worker speed-up of each backend.
+
+    python experiments/bench_all.py [--quick-episodes N] [--skip-sweep]
+
+``--quick-episodes`` overrides the training episodes of every run of the timed sweeps
+(default: the ``--quick`` setting, 20). Each sweep writes into a fresh temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def run_script(name: str, *args: str) -> None:
+    print(f"\n## {name} {' '.join(args)}\n", flush=True)
+    subprocess.run([sys.executable, str(HERE / name), *args], check=True)
+
+
+def time_sweep(backend: str, workers: int, episodes: int | None) -> float:
+    cmd = ["evsafe", "reproduce", "--quick", "--backend", backend, "--workers", str(workers)]
+    if episodes is not None:
+        cmd += ["--episodes", str(episodes)]
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        subprocess.run([*cmd, "--out", out], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick-episodes", type=int, default=None)
+    parser.add_argument("--skip-sweep", action="store_true", help="skip the reproduce --quick timings")
+    args = parser.parse_args()
+    print(f"# evsafe benchmarks on {platform.node()}: {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} CPUs, Python {platform.python_version()}")
+    run_script("bench_env.py")
+    run_script("bench_algos.py", "--env", "grid")
+    if args.skip_sweep:
+        return
+    print("\n## evsafe reproduce --quick wall time\n")
+    print("| backend | 1 worker (s) | 2 workers (s) | speed-up 1 -> 2 |")
+    print("|---|---|---|---|")
+    for backend in ("local", "ray"):
+        one = time_sweep(backend, 1, args.quick_episodes)
+        two = time_sweep(backend, 2, args.quick_episodes)
+        print(f"| {backend} | {one:.1f} | {two:.1f} | {one / two:.2f}x |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
