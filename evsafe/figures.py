@@ -9,8 +9,9 @@
   (``max(0, v - V_upper) + max(0, V_lower - v)`` of each violating bus-step, p.u.) on the
   test days for SACL trained with beta in {0, 0.5, 1}.
 
-Every figure reads only files of the results folder (``runs.csv``, each run's
-``episodes.csv`` and ``evaluation/steps.csv`` / ``voltages.npy``), so the notebook
+Every figure reads only files of the results folder (``runs.csv``, whose ``run_dir`` column is
+relative to that folder, each run's ``episodes.csv`` and ``evaluation/steps.csv`` /
+``voltages.npy``), so the folder can be moved and the notebook
 ``notebooks/compare.ipynb`` can redraw them from a finished sweep.
 """
 
@@ -37,20 +38,24 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([head, (c[n:] - c[:-n]) / n])
 
 
-def convergence_curves(runs: pd.DataFrame, beta: float) -> dict[str, np.ndarray]:
-    """Per algorithm: episode rewards, shape ``(n_seeds, n_episodes)`` (runs at ``beta`` that finished)."""
+def convergence_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str, np.ndarray]:
+    """Per algorithm: episode rewards, shape ``(n_seeds, n_episodes)`` (runs at ``beta`` that finished).
+
+    ``runs["run_dir"]`` is relative to ``root`` (the results folder).
+    """
     curves: dict[str, np.ndarray] = {}
     ok = runs[(runs["status"] == "ok") & np.isclose(runs["beta"], beta)]
     for algo, group in ok.groupby("algo", sort=False):
-        rewards = [pd.read_csv(Path(d) / "episodes.csv")["reward_aud"].to_numpy() for d in group["run_dir"]]
+        rewards = [pd.read_csv(Path(root) / d / "episodes.csv")["reward_aud"].to_numpy() for d in group["run_dir"]]
         n = min(len(r) for r in rewards)
         curves[str(algo)] = np.stack([r[:n] for r in rewards])
     return curves
 
 
 def plot_reward_convergence(runs: pd.DataFrame, beta: float, path: Path, smooth: int = 5) -> Path:
+    """Fig. 2 into ``path``; run folders are read relative to ``path``'s folder."""
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for algo, r in convergence_curves(runs, beta).items():
+    for algo, r in convergence_curves(runs, beta, Path(path).parent).items():
         sm = np.stack([_moving_average(row, smooth) for row in r])
         ep = np.arange(1, sm.shape[1] + 1)
         ax.plot(ep, sm.mean(axis=0), label=f"{ALGO_LABELS.get(algo, algo)} ({len(r)} seeds)")
@@ -135,7 +140,7 @@ def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> dict[str, s
         report["fig2_reward_convergence.png"] = "no training run finished"
     sacl = ok[(ok["algo"] == "sacl") & np.isclose(ok["beta"], beta)].sort_values("seed") if len(ok) else ok
     if len(sacl):
-        steps = pd.read_csv(_evaluation_dir(sacl.iloc[0]["run_dir"]) / "steps.csv")
+        steps = pd.read_csv(evaluation_dir(out, sacl.iloc[0]["run_dir"]) / "steps.csv")
         plot_station_power(steps, out / "fig3_station_power.png")
         report["fig3_station_power.png"] = "written"
     else:
@@ -143,7 +148,7 @@ def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> dict[str, s
     amounts = {}
     for b, group in (ok[ok["algo"] == "sacl"].groupby("beta") if len(ok) else []):
         run_dir = group.sort_values("seed").iloc[0]["run_dir"]
-        volts = np.load(_evaluation_dir(run_dir) / "voltages.npy")
+        volts = np.load(evaluation_dir(out, run_dir) / "voltages.npy")
         amounts[float(b)] = violation_amounts(volts, env_cfg.v_lower, env_cfg.v_upper)
     if amounts:
         plot_vva_histogram(amounts, out / "fig4_vva_histogram.png")
@@ -153,5 +158,6 @@ def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> dict[str, s
     return report
 
 
-def _evaluation_dir(run_dir: str | Path) -> Path:
-    return Path(run_dir) / "evaluation"
+def evaluation_dir(root: str | Path, run_dir: str | Path) -> Path:
+    """The evaluation folder of a run listed in ``runs.csv`` (``run_dir`` relative to ``root``)."""
+    return Path(root) / run_dir / "evaluation"

@@ -10,7 +10,8 @@ kept in the results with ``status="failed"`` and the error, never silently dropp
 Outputs in ``out_dir``::
 
     table1.csv / table1.md       one row per policy (sacl, sac, ddpg, uncontrolled, rule_based, oracle)
-    runs.csv                     one row per training run (algo, seed, beta, metrics, status, error)
+    runs.csv                     one row per training run (algo, seed, beta, run_dir relative to
+                                 out_dir, test-day metrics, status, error)
     runs/<algo>_seed<k>_beta<b>/ each run's folder (model, TensorBoard logs, episodes.csv, evaluation)
     baselines/<policy>/          the reference policies' evaluation tables
     fig2_reward_convergence.png, fig3_station_power.png, fig4_vva_histogram.png
@@ -99,7 +100,7 @@ def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir:
         raw.update(algo=algo, seed=seed)
         raw["env"]["beta"] = beta
         spec = RunSpec(algo, seed, beta, raw)
-        specs.append(RunSpec(algo, seed, beta, raw, str(out_dir / "runs" / spec.name)))
+        specs.append(RunSpec(algo, seed, beta, raw, str((out_dir / "runs" / spec.name).resolve())))
     return specs
 
 
@@ -186,6 +187,7 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     rows = map_runs(_run_with_retry, specs, backend=options.backend, workers=options.workers,
                     address=options.address)
     runs = pd.DataFrame(rows)
+    runs["run_dir"] = [str(Path(d).relative_to(out_dir.resolve())) for d in runs["run_dir"]]
     runs.to_csv(out_dir / "runs.csv", index=False)
 
     from evsafe.evaluation import evaluate_baseline
