@@ -259,7 +259,7 @@ def evaluate_run(run: str | Path, voltage_model: str | None = None, out_dir: str
                  record_steps: bool = False) -> tuple[EvaluationResult, Path]:
     """Evaluate the final model of a run folder on all its test days; writes the tables."""
     from evsafe.training.config import load_config
-    from evsafe.training.run import build_scenarios, load_model
+    from evsafe.training.run import build_scenarios, env_config, load_model
 
     path = Path(run)
     run_dir = path if path.is_dir() else path.parent
@@ -268,21 +268,11 @@ def evaluate_run(run: str | Path, voltage_model: str | None = None, out_dir: str
     config = load_config(run_dir / "config.yaml")
     model = load_model(path)
     scenarios = build_scenarios(config)
-    env_kwargs = _env_kwargs(config)
-    result = evaluate(model, scenarios, voltage_model=voltage_model, record_steps=record_steps, **env_kwargs)
+    result = evaluate(model, scenarios, voltage_model=voltage_model, record_steps=record_steps,
+                      config=env_config(config))
     out = Path(out_dir) if out_dir is not None else run_dir / "evaluation" / result.voltage_model
     result.write(out, name=config.algo)
     return result, out
-
-
-def _env_kwargs(config) -> dict[str, Any]:
-    from evsafe.training.run import _stations
-
-    kwargs = {k: v for k, v in config.env.items() if k != "stations"}
-    stations = _stations(config)
-    if stations is not None:
-        kwargs["stations"] = stations
-    return kwargs
 
 
 def baseline_policy(name: str):
@@ -303,10 +293,10 @@ def baseline_policy(name: str):
 def evaluate_baseline(name: str, config, voltage_model: str | None = None, out_dir: str | Path | None = None,
                       record_steps: bool = False) -> EvaluationResult:
     """Evaluate a reference policy on the test days of ``config``'s scenarios; writes the tables."""
-    from evsafe.training.run import build_scenarios
+    from evsafe.training.run import build_scenarios, env_config
 
     result = evaluate(baseline_policy(name), build_scenarios(config), voltage_model=voltage_model,
-                      record_steps=record_steps, **_env_kwargs(config))
+                      record_steps=record_steps, config=env_config(config))
     if out_dir is not None:
         result.write(out_dir, name=name)
     return result

@@ -126,10 +126,10 @@ def make_figures(out_dir: str | Path, runs: pd.DataFrame, config) -> dict[str, s
     Returns ``{figure file: "written" or the reason it could not be drawn}``; a figure whose
     runs all failed is reported, not silently skipped.
     """
-    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
+    from evsafe.training.run import env_config
 
     out = Path(out_dir)
-    env_cfg = EVChargingGridConfig(**{k: v for k, v in config.env.items() if k != "stations"})
+    env_cfg = env_config(config)
     beta = float(env_cfg.beta)
     report: dict[str, str] = {}
     ok = runs[runs["status"] == "ok"] if len(runs) else runs

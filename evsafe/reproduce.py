@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict
+from evsafe.training.run import env_config
 
 #: Metric columns of Table I (per policy: the total over the test days).
 TABLE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu")
@@ -90,7 +91,7 @@ class RunSpec:
 
 def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir: Path) -> list[RunSpec]:
     """Training runs of the sweep, in a fixed order: algos x seeds at the base beta, then the beta sweep."""
-    base_beta = float(base.env.get("beta", _default_beta()))
+    base_beta = float(env_config(base).beta)
     wanted: list[tuple[str, int, float]] = [(a, s, base_beta) for a in ALGOS for s in range(n_seeds)]
     if beta_sweep:
         wanted += [("sacl", 0, b) for b in BETA_SWEEP if not math.isclose(b, base_beta)]
@@ -102,12 +103,6 @@ def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir:
         spec = RunSpec(algo, seed, beta, raw)
         specs.append(RunSpec(algo, seed, beta, raw, str((out_dir / "runs" / spec.name).resolve())))
     return specs
-
-
-def _default_beta() -> float:
-    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
-
-    return float(EVChargingGridConfig().beta)
 
 
 def run_one(spec: RunSpec) -> dict[str, Any]:
@@ -196,7 +191,7 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     for name in ("uncontrolled", "rule_based", "oracle"):
         baselines[name] = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / name).totals
     floor = evaluate_baseline("oracle_unconstrained", base, out_dir=out_dir / "baselines" / "oracle_unconstrained")
-    base_beta = float(base.env.get("beta", _default_beta()))
+    base_beta = float(env_config(base).beta)
     table = table1(runs, baselines, base_beta, floor_cost=float(floor.totals["cost_aud"]))
     table.to_csv(out_dir / "table1.csv", index=False, float_format="%.6g")
     markdown = table1_markdown(table)

@@ -166,3 +166,12 @@ def test_compare_notebook_runs_on_a_quick_sweep(tmp_path, tiny_config, monkeypat
     printed = "".join(o.get("text", "") for c in notebook.cells if c.cell_type == "code" for o in c.outputs)
     assert "training runs" in printed and "violating bus-steps" in printed
     assert (out / "nb_fig4.png").exists()
+
+
+def test_bad_env_value_names_the_field(tmp_path, capsys):
+    cfg = tmp_path / "beta.yaml"
+    cfg.write_text("env:\n  beta: 1.5\n")
+    assert main(["train", "--config", str(cfg)]) == 2
+    assert "beta" in _error(capsys)
+    assert main(["train", "--beta", "-0.5", "--out", str(tmp_path / "r")]) == 2
+    assert "beta" in _error(capsys)

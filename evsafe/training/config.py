@@ -221,13 +221,18 @@ def _typed(cls, data: Any, where: str):
 
 
 def validate_env_params(params: Mapping[str, Any], where: str = "env") -> None:
-    """Reject env keys that :class:`evsafe.envs.EVChargingGridConfig` does not have."""
+    """Reject env keys that :class:`evsafe.envs.EVChargingGridConfig` does not have, and bad values
+    (the config's own validation, which names the field)."""
     from evsafe.envs.ev_charging_grid import EVChargingGridConfig
 
     known = {f.name for f in dataclasses.fields(EVChargingGridConfig)}
     for key in params:
         if key not in known:
             raise ValueError(f"{where}.{key}: unknown env setting (known: {', '.join(sorted(known))})")
+    try:
+        EVChargingGridConfig(**params)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
 
 
 def config_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> ExperimentConfig:

@@ -43,26 +43,21 @@ def build_scenarios(config: ExperimentConfig):
     """The :class:`evsafe.data.ScenarioSet` of a config: real files where given, else the embedded default."""
     from evsafe.data import ScenarioSet
 
-    stations = _stations(config)
+    env_cfg = env_config(config)
     files = config.data.resolved_files()
-    env_dt = config.env.get("dt_h")
-    kwargs: dict[str, Any] = {"seed": config.data.split_seed}
-    if stations is not None:
-        kwargs["stations"] = stations
-    if env_dt is not None:
-        kwargs["dt_h"] = env_dt
+    kwargs: dict[str, Any] = {"seed": config.data.split_seed, "dt_h": env_cfg.dt_h}
+    if env_cfg.stations is not None:
+        kwargs["stations"] = env_cfg.stations
     if all(v is None for v in files.values()):
         return ScenarioSet.default(**kwargs)
     return ScenarioSet.from_files(**files, **kwargs)
 
 
-def _stations(config: ExperimentConfig):
-    raw = config.env.get("stations")
-    if raw is None:
-        return None
-    from evsafe.grid import StationSpec
+def env_config(config: ExperimentConfig, **overrides: Any):
+    """The :class:`~evsafe.envs.EVChargingGridConfig` of an experiment (``config.env`` plus ``overrides``)."""
+    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
 
-    return tuple(s if isinstance(s, StationSpec) else StationSpec(**s) for s in raw)
+    return EVChargingGridConfig(**{**config.env, **overrides})
 
 
 class DaySequence(gym.Wrapper):
@@ -99,13 +94,8 @@ def make_env(config: ExperimentConfig, scenarios, split: str = "train", days: Se
     from evsafe.algos import CostPenaltyReward
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
-    env_kwargs = {k: v for k, v in config.env.items() if k != "stations"}
-    stations = _stations(config)
-    if stations is not None:
-        env_kwargs["stations"] = stations
-    if voltage_model is not None:
-        env_kwargs["voltage_model"] = voltage_model
-    env: gym.Env = EVChargingGridEnv(scenarios=scenarios, **env_kwargs)
+    overrides = {} if voltage_model is None else {"voltage_model": voltage_model}
+    env: gym.Env = EVChargingGridEnv(config=env_config(config, **overrides), scenarios=scenarios)
     env = Monitor(env)
     if split != "train":
         env = DaySequence(env, split, range(len(scenarios.days(split))) if days is None else days)
