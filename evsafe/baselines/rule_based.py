@@ -8,9 +8,12 @@ Per charger with an EV, every step, in this order:
 2. **Cheap or free energy.** Full power whenever the retail price is below its daily
    maximum (off-peak and shoulder hours), and at least the EV's share of its station's PV
    (shared among the station's EVs that still need energy) at any time.
-3. **V2G at the peak.** When the retail price is at its daily maximum and the EV holds more
-   than it needs to finish with full-power charging later (``need + P^disch dt / eta^disch <=
-   (L - 1) P^ch eta^ch dt``, i.e. it can still meet its demand), it discharges at full power.
+3. **V2G at the peak.** When the retail price is at its daily maximum, an EV that can still
+   meet its demand after discharging a full step (``need + P^disch dt / eta^disch <=
+   (L - 1) P^ch eta^ch dt``) discharges, but only to cover its station's own import (the other
+   EVs' charging not covered by PV: never exporting at the wholesale price) and only when the
+   round trip pays: ``kappa^buy_t > min(kappa^buy before it leaves) / (eta^ch eta^disch)`` plus
+   the degradation of the energy cycled (eq. 6, both directions).
 4. **Voltage back-off.** When the station bus voltage of the previous step is below
    ``V_lower + margin_pu`` the charging power is cut to ``p_must`` (no optional charging);
    below ``V_lower`` an EV that can spare energy discharges instead.
@@ -47,6 +50,10 @@ class RuleBasedPolicy:
         self._bus = np.array([env.stations[s].bus for s in self._station])
         buy = env.scenario.buy_aud_per_kwh
         self._peak = np.isclose(buy, buy.max()) & ~np.isclose(buy, buy.min())
+        # cheapest retail price from each step to the end of the day (for the V2G round trip)
+        self._min_buy_after = np.minimum.accumulate(buy[::-1])[::-1]
+        cfg = env.config
+        self._kappa, self._cycles = cfg.kappa_batt, cfg.cycle_life
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         env = self._env
@@ -68,10 +75,20 @@ class RuleBasedPolicy:
         p = np.maximum(p_must, np.minimum(pv_share, p_max))
         if not self._peak[t]:
             p = np.where(wants, p_max, p)
-        # rule 3: V2G at the price peak while the demand can still be met
+        # rule 3: V2G at the price peak while the demand can still be met, covering only the
+        # station's own import, when the round trip beats recharging later plus degradation
         spare = conn & (need + d_max * dt / eta_dis <= later_kwh)
-        if self._peak[t]:
-            p = np.where(spare, -d_max, p)
+        if self._peak[t] and spare.any():
+            buy = env.scenario.buy_aud_per_kwh
+            later = self._min_buy_after[min(t + 1, len(buy) - 1)]
+            degr_per_kwh = 0.5 * self._kappa / (sch.capacity_kwh[t] * self._cycles)  # eq. (6) per kWh cycled
+            gain = buy[t] - later / (eta_ch * eta_dis) - 2.0 * degr_per_kwh * eta_ch
+            v2g = spare & (gain > 0)
+            n_st = len(env.stations)
+            deficit = np.maximum(np.bincount(self._station, weights=np.maximum(p, 0.0) * ~v2g, minlength=n_st) - pv, 0.0)
+            n_v2g = np.bincount(self._station[v2g], minlength=n_st)
+            share = deficit[self._station] / np.maximum(n_v2g[self._station], 1)
+            p = np.where(v2g, -np.minimum(share, d_max), p)
         # rule 4: voltage back-off at the station bus (previous step's power flow)
         v_bus = env.voltages_pu[self._bus]
         low = v_bus < env.config.v_lower + self.margin_pu
