@@ -17,6 +17,7 @@ from stable_baselines3.her.her_replay_buffer import HerReplayBuffer
 from evsafe.algos import (
     CostDictReplayBuffer,
     CostDictReplayBufferSamples,
+    CostNStepReplayBuffer,
     CostReplayBuffer,
     CostReplayBufferSamples,
     SACLagrangian,
@@ -156,12 +157,14 @@ def test_missing_cost_raises_during_learn():
         model.learn(3)
 
 
-def test_n_step_and_her_are_refused():
+def test_n_step_needs_the_n_step_buffer_and_her_is_refused():
     env = TradeoffCMDP()
     with pytest.raises(ValueError, match="n-step"):
         CostReplayBuffer(10, env.observation_space, env.action_space, n_steps=3)
-    with pytest.raises(ValueError, match="n-step"):
-        SACLagrangian("MlpPolicy", env, cost_limit=1.0, n_steps=3)
+    with pytest.raises(ValueError, match="gamma_c"):
+        SACLagrangian("MlpPolicy", env, cost_limit=1.0, n_steps=3, gamma=0.99, gamma_c=0.9)
+    model = SACLagrangian("MlpPolicy", env, cost_limit=1.0, n_steps=3)
+    assert isinstance(model.replay_buffer, CostNStepReplayBuffer) and model.replay_buffer.n_steps == 3
     with pytest.raises(ValueError, match="does not store costs"):
         SACLagrangian("MlpPolicy", env, cost_limit=1.0, replay_buffer_class=ReplayBuffer)
     with pytest.raises(ValueError, match="does not store costs"):
@@ -201,3 +204,36 @@ def test_dict_observation_variant_aligned_and_trains():
     np.testing.assert_allclose(batch.costs.numpy()[:, 0], cost, rtol=1e-6)
     np.testing.assert_allclose(batch.rewards.numpy()[:, 0], reward, rtol=1e-6)
     assert model._n_updates > 0 and np.isfinite(model.lagrange_multiplier)
+
+
+def test_n_step_costs_are_discounted_sums_cut_at_episode_ends():
+    # Episodes of 4 steps (truncated) with cost c_t = 1000 + t + 0.5 and reward r_t = 1 + t / 100
+    # (IndexedEnv id 1). Hand-computed 3-step sums:
+    gamma = 0.5
+    env = IndexedEnv(1, length=4)
+    buf = CostNStepReplayBuffer(50, env.observation_space, env.action_space, n_steps=3, gamma=gamma, device="cpu")
+    obs, _ = env.reset()
+    for _ in range(12):
+        next_obs, reward, term, trunc, info = env.step(np.zeros(1))
+        buf.add(obs[None], next_obs[None], np.zeros((1, 1)), np.array([reward]), np.array([term or trunc]),
+                [dict(info, **{"TimeLimit.truncated": trunc})])
+        obs = env.reset()[0] if (term or trunc) else next_obs
+    samples = buf._get_samples(np.array([0, 2, 3, 4]))
+    c = [1000.5, 1001.5, 1002.5, 1003.5]
+    expected_costs = [c[0] + gamma * c[1] + gamma**2 * c[2],  # t=0: three steps
+                      c[2] + gamma * c[3],                    # t=2: cut by the episode end after t=3
+                      c[3],                                   # t=3: last step of the episode
+                      c[0] + gamma * c[1] + gamma**2 * c[2]]  # t=4: first step of the next episode
+    np.testing.assert_allclose(samples.costs.numpy().ravel(), expected_costs, rtol=1e-6)
+    np.testing.assert_allclose(samples.discounts.numpy().ravel(), [gamma**3, gamma**2, gamma, gamma**3], rtol=1e-6)
+    r = [1.0 + 0.01 * t for t in range(4)]  # reward of IndexedEnv id 1
+    np.testing.assert_allclose(samples.rewards.numpy()[0, 0], r[0] + gamma * r[1] + gamma**2 * r[2], rtol=1e-6)
+
+
+def test_sac_lagrangian_learns_with_n_step_costs():
+    model = SACLagrangian("MlpPolicy", TradeoffCMDP(), cost_limit=1.0, n_steps=4, learning_starts=20,
+                          batch_size=16, seed=0, policy_kwargs={"net_arch": [16]})
+    model.learn(120)
+    assert model.replay_buffer.size() == 120
+    data = model.replay_buffer.sample(8)
+    assert data.discounts is not None and data.costs.shape == (8, 1)

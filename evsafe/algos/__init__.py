@@ -10,6 +10,7 @@ from __future__ import annotations
 from evsafe.algos.buffers import (
     CostDictReplayBuffer,
     CostDictReplayBufferSamples,
+    CostNStepReplayBuffer,
     CostReplayBuffer,
     CostReplayBufferSamples,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "CostDictReplayBuffer",
     "CostDictReplayBufferSamples",
     "CostEvalCallback",
+    "CostNStepReplayBuffer",
     "CostPenaltyReward",
     "CostReplayBuffer",
     "CostReplayBufferSamples",

@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import TensorDict
 from stable_baselines3.common.vec_env import VecNormalize
 
@@ -35,7 +35,8 @@ class CostReplayBufferSamples(NamedTuple):
     ``(B, *obs_shape)``, ``actions`` ``(B, action_dim)`` (scaled to [-1, 1]),
     ``dones`` ``(B, 1)`` (1 only for true terminations: time-limit truncations are 0, as in SB3),
     ``rewards`` ``(B, 1)`` (normalised when a ``VecNormalize`` env is passed),
-    ``discounts`` always ``None`` (n-step returns are refused), ``costs`` ``(B, 1)`` (raw env units).
+    ``discounts`` ``None`` for 1-step samples, else the bootstrap discount ``gamma^m`` of each n-step
+    sample (:class:`CostNStepReplayBuffer`), ``costs`` ``(B, 1)`` (raw env units; n-step sums there).
     """
 
     observations: th.Tensor
@@ -63,8 +64,8 @@ def _refuse_unsupported(kwargs: dict[str, Any], cls_name: str) -> None:
     """Raise a clear error for replay options whose cost handling is not implemented."""
     if "n_steps" in kwargs:
         raise ValueError(
-            f"{cls_name} does not implement n-step returns for costs "
-            f"(got n_steps={kwargs['n_steps']!r}); use 1-step TD (the default)."
+            f"{cls_name} samples 1-step transitions (got n_steps={kwargs['n_steps']!r}); "
+            "use CostNStepReplayBuffer (SACLagrangian(n_steps=...) selects it) for n-step returns."
         )
     unknown = sorted(kwargs)
     if unknown:
@@ -233,3 +234,51 @@ class CostDictReplayBuffer(DictReplayBuffer):
             discounts=None,
             costs=self.to_torch(self.costs[batch_inds, env_indices].reshape(-1, 1)),
         )
+
+
+class CostNStepReplayBuffer(NStepReplayBuffer):
+    """SB3's n-step replay buffer with costs: samples carry n-step reward *and* cost sums.
+
+    For a sampled step ``t`` with ``m <= n`` steps before the episode ends (SB3's masking, cut
+    at the first termination or truncation), ``rewards = sum_{k<m} gamma^k r_{t+k}``,
+    ``costs = sum_{k<m} gamma^k c_{t+k}`` (same ``gamma``, so ``gamma_c`` must equal it) and
+    ``discounts = gamma^m`` bootstraps both critics from the same ``s_{t+m}``. The cost sums
+    come from SB3's own n-step computation run on the cost array with the same sampled env
+    indices, so rewards and costs are aggregated by one piece of code; costs are never
+    normalised.
+
+    :param n_steps: steps summed per sample (SB3's ``n_steps``)
+    :param gamma: discount of both sums
+    :param cost_key: ``info`` key holding the per-step safety cost (default ``"cost"``)
+    """
+
+    costs: np.ndarray
+
+    def __init__(self, *args: Any, cost_key: str = DEFAULT_COST_KEY, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self.cost_key = cost_key
+        self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        self.costs[self.pos] = read_costs(infos, self.cost_key, self.n_envs)
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> CostReplayBufferSamples:
+        rng_state = np.random.get_state()
+        samples = super()._get_samples(batch_inds, env)
+        np.random.set_state(rng_state)  # draw the same env indices for the cost sums
+        rewards = self.rewards
+        try:
+            self.rewards = self.costs
+            cost_samples = super()._get_samples(batch_inds, None)  # env=None: costs are never normalised
+        finally:
+            self.rewards = rewards
+        return CostReplayBufferSamples(*samples, costs=cost_samples.rewards)

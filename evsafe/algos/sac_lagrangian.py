@@ -58,6 +58,7 @@ from torch.nn import functional as F
 from evsafe.algos.buffers import (
     DEFAULT_COST_KEY,
     CostDictReplayBuffer,
+    CostNStepReplayBuffer,
     CostReplayBuffer,
     CostReplayBufferSamples,
     read_costs,
@@ -96,8 +97,9 @@ class SACLagrangian(SAC):
     Takes every :class:`stable_baselines3.SAC` argument (``learning_rate``, ``buffer_size``,
     ``learning_starts``, ``batch_size``, ``tau``, ``gamma``, ``train_freq``, ``gradient_steps``,
     ``ent_coef``, ``target_update_interval``, ``policy_kwargs`` (with ``n_cost_critics`` and
-    ``cost_net_arch`` for the cost critic), ``tensorboard_log``, ``seed``, ...) except n-step returns
-    and HER, which are refused. The cost critic shares SAC's ``learning_rate`` schedule, ``tau`` and
+    ``cost_net_arch`` for the cost critic), ``tensorboard_log``, ``seed``, ...) except HER, which is
+    refused. ``n_steps > 1`` selects :class:`~evsafe.algos.buffers.CostNStepReplayBuffer` (n-step
+    reward and cost sums with one discount, so ``gamma_c`` must equal ``gamma``). The cost critic shares SAC's ``learning_rate`` schedule, ``tau`` and
     ``target_update_interval``.
 
     :param cost_limit: ``d`` of eq. (19), in the env's cost units summed over one episode (>= 0).
@@ -174,8 +176,13 @@ class SACLagrangian(SAC):
         rescale_actor_loss: bool = False,
         _init_setup_model: bool = True,
     ):
-        if n_steps != 1:
-            raise ValueError(f"SACLagrangian does not implement n-step returns for costs (got n_steps={n_steps})")
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        if n_steps > 1 and gamma_c is not None and gamma_c != gamma:
+            raise ValueError(
+                f"n-step returns sum rewards and costs with one discount: gamma_c ({gamma_c}) must equal "
+                f"gamma ({gamma}) or be None when n_steps={n_steps}"
+            )
         replay_buffer_kwargs = dict(replay_buffer_kwargs or {})
         if replay_buffer_kwargs.setdefault("cost_key", cost_key) != cost_key:
             raise ValueError(
@@ -271,17 +278,27 @@ class SACLagrangian(SAC):
         )
         if self.replay_buffer_class is None:
             dict_obs = isinstance(self.observation_space, spaces.Dict)
-            self.replay_buffer_class = CostDictReplayBuffer if dict_obs else CostReplayBuffer
+            if self.n_steps > 1:
+                if dict_obs:
+                    raise ValueError("n-step returns are not supported for Dict observation spaces (as in SB3)")
+                self.replay_buffer_class = CostNStepReplayBuffer
+                self.replay_buffer_kwargs.update({"n_steps": self.n_steps, "gamma": self.gamma})
+            else:
+                self.replay_buffer_class = CostDictReplayBuffer if dict_obs else CostReplayBuffer
         if issubclass(self.replay_buffer_class, HerReplayBuffer) or not issubclass(
-            self.replay_buffer_class, (CostReplayBuffer, CostDictReplayBuffer)
+            self.replay_buffer_class, (CostReplayBuffer, CostDictReplayBuffer, CostNStepReplayBuffer)
         ):
             raise ValueError(
                 f"replay_buffer_class={self.replay_buffer_class.__name__} does not store costs; SACLagrangian "
-                "needs CostReplayBuffer or CostDictReplayBuffer (HER is not supported)"
+                "needs CostReplayBuffer, CostNStepReplayBuffer or CostDictReplayBuffer (HER is not supported)"
             )
         if not (isinstance(self.policy_class, type) and issubclass(self.policy_class, SACLagrangianPolicy)):
             raise ValueError(f"policy must be a SACLagrangianPolicy (or 'MlpPolicy'), got {self.policy_class!r}")
-        super()._setup_model()
+        n_steps, self.n_steps = self.n_steps, 1  # the buffer is chosen above: keep SB3 from re-choosing it
+        try:
+            super()._setup_model()
+        finally:
+            self.n_steps = n_steps
         self.lagrange = LagrangeMultiplier(lagrange_config).to(self.device)
         if self.ep_cost_buffer is None:
             self.ep_cost_buffer = deque(maxlen=max(self._stats_window_size, self.cost_window_episodes))
@@ -342,14 +359,17 @@ class SACLagrangian(SAC):
             # 1. entropy temperature alpha (SAC, ent_coef="auto"): keep H(pi) near the target entropy.
             ent_coef = self._entropy_coefficient_step(log_prob, stats)
 
+            # n-step samples (n_steps > 1) carry summed rewards / costs and their bootstrap discount gamma^m
+            discount = self.gamma if data.discounts is None else data.discounts
+            discount_c = gamma_c if data.discounts is None else data.discounts
             with th.no_grad():
                 next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
                 # 2. soft Bellman target of Q_soft, eq. (18): r + gamma (1 - done) (min_i Q_targ,i(s',a') - alpha log pi(a'|s'))
                 next_q = th.min(th.cat(self.critic_target(data.next_observations, next_actions), dim=1), dim=1, keepdim=True).values
-                target_q = data.rewards + (1 - data.dones) * self.gamma * (next_q - ent_coef * next_log_prob.reshape(-1, 1))
+                target_q = data.rewards + (1 - data.dones) * discount * (next_q - ent_coef * next_log_prob.reshape(-1, 1))
                 # 3. cost TD target, J_c of eq. (19): c + gamma_c (1 - done) max_j Q_c,targ,j(s', a'), no entropy term
                 next_qc = self.policy.cost_value(data.next_observations, next_actions, target=True)
-                target_qc = data.costs + (1 - data.dones) * gamma_c * next_qc
+                target_qc = data.costs + (1 - data.dones) * discount_c * next_qc
 
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in self.critic(data.observations, data.actions))
             self._optimizer_step(self.critic.optimizer, critic_loss)  # type: ignore[arg-type]
