@@ -3,7 +3,7 @@
 # (tests/test_cli.py keeps this file equal to the built-in defaults). `--quick` lowers only the
 # budget (evsafe.reproduce.QUICK_OVERRIDES). Units: cost_penalty_mu in AUD per unit of safety cost;
 # env: fields of evsafe.envs.EVChargingGridConfig, {} = its defaults (lindistflow, beta 0.5,
-# limits 0.95 / 1.05 p.u., sigma 1.0 AUD/kWh); train in episodes of one day (96 steps of 0.25 h).
+# limits 0.95 / 1.05 p.u., sigma 3.0 AUD/kWh); train in episodes of one day (96 steps of 0.25 h).
 algo: sacl
 seed: 0
 cost_penalty_mu: 10.0
@@ -33,12 +33,16 @@ algos:
     net_arch:
     - 256
     - 256
-    ent_coef: auto
+    ent_coef: 0.01
+    n_steps: 16
     cost_limit: 0.25
     lambda_init: 0.0
-    lambda_lr: 0.05
+    lambda_lr: 0.001
+    lambda_max: 20.0
     constraint_estimate: episode
     cost_window_episodes: 5
+    policy_kwargs:
+      n_cost_critics: 2
   sac:
     learning_rate: 0.0003
     buffer_size: 100000
@@ -51,7 +55,8 @@ algos:
     net_arch:
     - 256
     - 256
-    ent_coef: auto
+    ent_coef: 0.01
+    n_steps: 16
   ddpg:
     learning_rate: 0.001
     buffer_size: 100000
@@ -64,4 +69,5 @@ algos:
     net_arch:
     - 256
     - 256
+    n_steps: 16
     action_noise_sigma: 0.1

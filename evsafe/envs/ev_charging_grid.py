@@ -86,10 +86,14 @@ class EVChargingGridConfig:
         v_lower: lower voltage limit ``V_lower``, p.u.
         v_upper: upper voltage limit ``V_upper``, p.u.
         beta: VVN / VVA trade-off weight of eq. (15), in ``[0, 1]``.
-        sigma: unmet-demand penalty coefficient of eq. (11), AUD/kWh. Default 1.0 AUD/kWh,
-            chosen (the paper gives no value) at about 3x the default TOU peak rate
-            (0.3403 AUD/kWh, :class:`evsafe.data.tariffs.TOUTariff`), so that delivering the
-            demand is always cheaper than the penalty at retail prices.
+        sigma: unmet-demand penalty coefficient of eq. (11), AUD/kWh. Default 3.0 AUD/kWh (the
+            paper gives no value), about 9x the default TOU peak rate (0.3403 AUD/kWh,
+            :class:`evsafe.data.tariffs.TOUTariff`): delivering the demand is always cheaper
+            than the penalty at retail prices (so the optimum delivers everything at any sigma
+            above about 0.4), and at 3.0 rather than 1.0 a kWh delivered is worth about 2.7 AUD
+            more than a kWh short, which the RL agents measurably need to learn from the sparse
+            departure penalty within 100 days (docs/tuning.md: SAC with n-step returns left
+            1,323 kWh unmet at sigma 1.0 and 718 at 3.0 after 40 days).
         kappa_batt: battery price ``kappa^batt`` of eq. (12), AUD per battery. Default 12,000
             AUD, an assumption: a 60 kWh pack (the default EV battery,
             :class:`evsafe.data.battery.BatteryConfig`) at about 200 AUD/kWh (BloombergNEF's
@@ -111,7 +115,7 @@ class EVChargingGridConfig:
     v_lower: float = 0.95
     v_upper: float = 1.05
     beta: float = 0.5
-    sigma: float = 1.0
+    sigma: float = 3.0
     kappa_batt: float = 12_000.0
     cycle_life: float = 3_000.0
     scenario_seed: int = 0
