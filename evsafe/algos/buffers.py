@@ -100,7 +100,27 @@ def read_costs(
     return costs
 
 
-class CostReplayBuffer(ReplayBuffer):
+class _CostColumn:
+    """Mixin for SB3 replay buffers: a ``costs`` array beside ``rewards``, filled from ``infos``
+    before SB3's ``add()`` advances ``pos`` (so a missing cost leaves the buffer untouched)."""
+
+    cost_key: str
+    costs: np.ndarray
+    buffer_size: int
+    n_envs: int
+    pos: int
+
+    def _init_costs(self, cost_key: str) -> None:
+        self.cost_key = cost_key
+        self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+
+    def add(self, obs: Any, next_obs: Any, action: np.ndarray, reward: np.ndarray, done: np.ndarray,
+            infos: list[dict[str, Any]]) -> None:
+        self.costs[self.pos] = read_costs(infos, self.cost_key, self.n_envs)
+        super().add(obs, next_obs, action, reward, done, infos)  # type: ignore[misc]
+
+
+class CostReplayBuffer(_CostColumn, ReplayBuffer):
     """SB3 replay buffer with a ``costs`` array aligned with ``rewards``.
 
     :param buffer_size: max number of transitions (split across ``n_envs`` as in SB3)
@@ -137,21 +157,7 @@ class CostReplayBuffer(ReplayBuffer):
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
         )
-        self.cost_key = cost_key
-        self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        # Read (and validate) before super().add() advances self.pos.
-        self.costs[self.pos] = read_costs(infos, self.cost_key, self.n_envs)
-        super().add(obs, next_obs, action, reward, done, infos)
+        self._init_costs(cost_key)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> CostReplayBufferSamples:
         # Same assembly as SB3's ReplayBuffer._get_samples, restated so that the env index
@@ -174,7 +180,7 @@ class CostReplayBuffer(ReplayBuffer):
         )
 
 
-class CostDictReplayBuffer(DictReplayBuffer):
+class CostDictReplayBuffer(_CostColumn, DictReplayBuffer):
     """Dict-observation variant of :class:`CostReplayBuffer` (same parameters, same ``cost_key``)."""
 
     costs: np.ndarray
@@ -201,20 +207,7 @@ class CostDictReplayBuffer(DictReplayBuffer):
             optimize_memory_usage=optimize_memory_usage,
             handle_timeout_termination=handle_timeout_termination,
         )
-        self.cost_key = cost_key
-        self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
-
-    def add(  # type: ignore[override]
-        self,
-        obs: dict[str, np.ndarray],
-        next_obs: dict[str, np.ndarray],
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        self.costs[self.pos] = read_costs(infos, self.cost_key, self.n_envs)
-        super().add(obs, next_obs, action, reward, done, infos)
+        self._init_costs(cost_key)
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
@@ -236,7 +229,7 @@ class CostDictReplayBuffer(DictReplayBuffer):
         )
 
 
-class CostNStepReplayBuffer(NStepReplayBuffer):
+class CostNStepReplayBuffer(_CostColumn, NStepReplayBuffer):
     """SB3's n-step replay buffer with costs: samples carry n-step reward *and* cost sums.
 
     For a sampled step ``t`` with ``m <= n`` steps before the episode ends (SB3's masking, cut
@@ -256,20 +249,7 @@ class CostNStepReplayBuffer(NStepReplayBuffer):
 
     def __init__(self, *args: Any, cost_key: str = DEFAULT_COST_KEY, **kwargs: Any):
         super().__init__(*args, **kwargs)
-        self.cost_key = cost_key
-        self.costs = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
-
-    def add(
-        self,
-        obs: np.ndarray,
-        next_obs: np.ndarray,
-        action: np.ndarray,
-        reward: np.ndarray,
-        done: np.ndarray,
-        infos: list[dict[str, Any]],
-    ) -> None:
-        self.costs[self.pos] = read_costs(infos, self.cost_key, self.n_envs)
-        super().add(obs, next_obs, action, reward, done, infos)
+        self._init_costs(cost_key)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> CostReplayBufferSamples:
         rng_state = np.random.get_state()

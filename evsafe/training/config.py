@@ -178,7 +178,10 @@ class ExperimentConfig:
         return dataclasses.replace(self, **changes)
 
 
-def _algo_class(algo: str):
+def algo_class(algo: str):
+    """The model class of ``algo``: :class:`~evsafe.algos.SACLagrangian`, SB3's ``SAC`` or ``DDPG``."""
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
     if algo == "sacl":
         from evsafe.algos import SACLagrangian
 
@@ -194,7 +197,7 @@ def validate_algo_params(algo: str, params: Mapping[str, Any], where: str) -> No
         raise ValueError(f"{where}: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
     if not isinstance(params, Mapping):
         raise ValueError(f"{where}: expected a mapping of hyperparameters, got {type(params).__name__}")
-    accepted = set(inspect.signature(_algo_class(algo).__init__).parameters) - _RESERVED_ALGO_KEYS - {"self"}
+    accepted = set(inspect.signature(algo_class(algo).__init__).parameters) - _RESERVED_ALGO_KEYS - {"self"}
     accepted |= EXTRA_ALGO_KEYS[algo]
     for key in params:
         if key not in accepted:

@@ -27,13 +27,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from stable_baselines3 import DDPG, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 
-from evsafe.training.config import ExperimentConfig, load_config, save_config
+from evsafe.training.config import ExperimentConfig, algo_class, load_config, save_config
 
 #: Per-step ``info`` keys summed over an episode and written to ``episodes.csv`` / TensorBoard.
 EPISODE_SUM_KEYS: tuple[str, ...] = ("cost", "vvn", "vva", "unmet_kwh", "energy_cost", "degradation_cost")
@@ -106,8 +105,6 @@ def make_env(config: ExperimentConfig, scenarios, split: str = "train", days: Se
 
 def build_model(config: ExperimentConfig, env: gym.Env, tensorboard_log: str | None) -> BaseAlgorithm:
     """A fresh model of ``config.algo`` with its hyperparameters from ``config.algos``."""
-    from evsafe.algos import SACLagrangian
-
     params = config.algo_params()
     net_arch = list(params.pop("net_arch", [256, 256]))  # paper: two hidden layers, ReLU
     policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
@@ -118,10 +115,8 @@ def build_model(config: ExperimentConfig, env: gym.Env, tensorboard_log: str | N
     if config.algo == "ddpg":
         sigma = float(params.pop("action_noise_sigma", 0.1))
         n_act = int(np.prod(env.action_space.shape))
-        noise = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
-        return DDPG("MlpPolicy", action_noise=noise, **common, **params)
-    cls = SACLagrangian if config.algo == "sacl" else SAC
-    return cls("MlpPolicy", **common, **params)
+        common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
+    return algo_class(config.algo)("MlpPolicy", **common, **params)
 
 
 class EpisodeMetricsCallback(BaseCallback):
@@ -288,7 +283,7 @@ def resume(run_dir: str | Path, progress_bar: bool = False) -> Path:
     torch.set_num_threads(1)
     scenarios = build_scenarios(config)
     env = make_env(config, scenarios)
-    cls = _algo_class_for(config.algo)
+    cls = algo_class(config.algo)
     model = cls.load(found[0], env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
     model.load_replay_buffer(found[1])
     _truncate_episodes(run_dir / "episodes.csv", model.num_timesteps)
@@ -303,12 +298,6 @@ def _truncate_episodes(csv_path: Path, up_to: int) -> None:
     kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= up_to]
     with csv_path.open("w", newline="") as f:
         csv.writer(f).writerows(kept)
-
-
-def _algo_class_for(algo: str):
-    from evsafe.algos import SACLagrangian
-
-    return {"sacl": SACLagrangian, "sac": SAC, "ddpg": DDPG}[algo]
 
 
 def _learn(model: BaseAlgorithm, config: ExperimentConfig, scenarios, run_dir: Path, target: int,
@@ -333,4 +322,4 @@ def load_model(path: str | Path, env: gym.Env | None = None) -> BaseAlgorithm:
     algo = load_config(config_path).algo if config_path.exists() else None
     if algo is None:
         raise ValueError(f"{model_path}: no config.yaml beside it to tell which algorithm saved it")
-    return _algo_class_for(algo).load(model_path, env=env, device="cpu")
+    return algo_class(algo).load(model_path, env=env, device="cpu")
