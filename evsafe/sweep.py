@@ -5,7 +5,9 @@ each run starts from a clean interpreter); ``workers=1`` runs them in this proce
 submits each spec as one Ray task (``num_cpus=1``) to the cluster at ``address``
 (``ray start --head`` on one machine, ``ray start --address=HEAD:6379`` on the others), or to
 a local Ray instance when no address is given. Results come back in spec order, so both
-backends write the same tables for the same specs.
+backends write the same tables for the same specs. On a multi-machine cluster every node needs
+evsafe installed and the results folder (``--out``) on a filesystem all nodes share, since each
+task writes its run folder there.
 """
 
 from __future__ import annotations
