@@ -1,7 +1,8 @@
 """Prototype: n-step returns for SACLagrangian, to measure what the proposed library change buys.
 
-``SACLagrangian`` refuses ``n_steps > 1`` (evsafe/algos/buffers.py), and its ``train()`` uses
-``gamma`` rather than SB3's per-sample ``discounts``. This file does NOT change the library: it
+Historical record of the tuning study (docs/tuning.md): when it was written ``SACLagrangian``
+refused ``n_steps > 1``; the library now implements it (``SACLagrangian(n_steps=...)`` with
+``evsafe.algos.CostNStepReplayBuffer``), and the built-in settings use that. This file does NOT change the library: it
 plugs a replay buffer into ``SACLagrangian(replay_buffer_class=...)`` that returns, for each
 sampled step ``t``, the n-step sums
 
