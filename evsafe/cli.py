@@ -20,10 +20,6 @@ from pathlib import Path
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, load_config
 
 
-class CLIError(Exception):
-    """A user-facing error: printed as one line, exit status 2."""
-
-
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (``evsafe: error: ...``, exit status 2)."""
 
@@ -164,7 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return COMMANDS[args.command](args)
-    except (CLIError, ValueError, FileNotFoundError) as err:
+    except (ValueError, FileNotFoundError) as err:
         message = " ".join(str(err).split())
         print(f"evsafe: error: {message}", file=sys.stderr)
         return 2

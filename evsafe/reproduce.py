@@ -86,7 +86,12 @@ class RunSpec:
 
     @property
     def name(self) -> str:
-        return f"{self.algo}_seed{self.seed}_beta{self.beta:g}"
+        return run_name(self.algo, self.seed, self.beta)
+
+
+def run_name(algo: str, seed: int, beta: float) -> str:
+    """Folder name of a training run of the sweep, e.g. ``sacl_seed0_beta0.5``."""
+    return f"{algo}_seed{seed}_beta{beta:g}"
 
 
 def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir: Path) -> list[RunSpec]:
@@ -100,8 +105,8 @@ def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir:
         raw = base.to_dict()
         raw.update(algo=algo, seed=seed)
         raw["env"]["beta"] = beta
-        spec = RunSpec(algo, seed, beta, raw)
-        specs.append(RunSpec(algo, seed, beta, raw, str((out_dir / "runs" / spec.name).resolve())))
+        run_dir = (out_dir / "runs" / run_name(algo, seed, beta)).resolve()
+        specs.append(RunSpec(algo, seed, beta, raw, str(run_dir)))
     return specs
 
 
