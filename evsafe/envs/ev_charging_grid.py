@@ -456,11 +456,18 @@ class EVChargingGridEnv(gym.Env):
         self.energy_kwh = np.where(sch.arriving[0], sch.e_arrival_kwh[0], 0.0)
         self._build_static_observations()
 
+    def bus_injections(self, station_net_kw: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """Net consumption per bus at step ``t`` of the loaded day for the stations' net power
+        ``station_net_kw`` (kW, shape ``(n_stations,)``): ``(p_kw, q_kvar)``, each ``(n_bus,)``;
+        base load x ``base_load_multiplier[t]`` plus each station's net power on its bus at unity
+        power factor. Every voltage model, the oracle's AC replay and the evaluation's LinDistFlow
+        column read the grid through this one function."""
+        m = self._mult[t]
+        return self._base_p_kw * m + self._bus_of_station @ station_net_kw, self._base_q_kvar * m
+
     def _power_flow(self, station_net_kw: np.ndarray, t: int) -> np.ndarray:
         """Bus voltages, p.u., for the stations' net power at step ``t`` (base load x multiplier)."""
-        m = self._mult[t]
-        p_bus = self._base_p_kw * m + self._bus_of_station @ station_net_kw
-        return self.voltage_model.voltages(p_bus, self._base_q_kvar * m)
+        return self.voltage_model.voltages(*self.bus_injections(station_net_kw, t))
 
     def _build_static_observations(self) -> None:
         """Every observation entry that does not depend on the agent, for each step of the day
