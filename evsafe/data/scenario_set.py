@@ -32,7 +32,7 @@ from evsafe.data.elia import load_elia_solar
 from evsafe.data.price_model import WholesalePriceModel
 from evsafe.data.resample import resample_power_kw, resample_price, steps_per_day
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
-from evsafe.data.session_model import SessionModel
+from evsafe.data.session_model import RESIDENTIAL_COMMUTE_H, RawSessions, SessionModel, residential_sessions
 from evsafe.data.simbench_profiles import (
     DEFAULT_PEAK_LOAD_MULTIPLIER,
     SIMBENCH_DAYS,
@@ -324,8 +324,9 @@ class ScenarioSet:
                 idx = np.flatnonzero((local_day == day).to_numpy())
                 keep = idx[rng.random(idx.size) < keep_prob]
                 station = rng.integers(len(stations), size=keep.size)
-                ev, away = assign_sessions(arrival_h[keep], stay_h[keep], demand[keep], station, stations,
-                                           dt_h, battery, rng)
+                arr_k, stay_k, dem_k, station = _at_home(arrival_h[keep], stay_h[keep], demand[keep], station,
+                                                         stations)
+                ev, away = assign_sessions(arr_k, stay_k, dem_k, station, stations, dt_h, battery, rng)
             else:
                 ev, away = _generated_sessions(session_model, rng, day.weekday(), stations, dt_h, battery)
             scenarios.append(Scenario(
@@ -339,10 +340,28 @@ class ScenarioSet:
         return cls(tuple(scenarios[i] for i in train), tuple(scenarios[i] for i in test), stations, dt_h, source)
 
 
+def _at_home(arrival_h: np.ndarray, stay_h: np.ndarray, demand_kwh: np.ndarray, station: np.ndarray,
+             stations: tuple[StationSpec, ...]):
+    """Real sessions drawn for ``"residential"`` stations become their drivers' evening home
+    sessions (:func:`~evsafe.data.session_model.residential_sessions`); the others are unchanged."""
+    home = np.array([stations[k].session_profile == "residential" for k in station], dtype=bool)
+    if not home.any():
+        return arrival_h, stay_h, demand_kwh, station
+    evening = residential_sessions(RawSessions(arrival_h[home], stay_h[home], demand_kwh[home]))
+    back = arrival_h[home] + stay_h[home] + RESIDENTIAL_COMMUTE_H < 24.0  # the drivers home before midnight
+    keep = ~home
+    keep[np.flatnonzero(home)[back]] = True
+    arr, stay, dem = arrival_h.copy(), stay_h.copy(), demand_kwh.copy()
+    arr[np.flatnonzero(home)[back]] = evening.arrival_h
+    stay[np.flatnonzero(home)[back]] = evening.stay_h
+    return arr[keep], stay[keep], dem[keep], station[keep]
+
+
 def _generated_sessions(model: SessionModel, rng: np.random.Generator, weekday: int,
                         stations: tuple[StationSpec, ...], dt_h: float, battery: BatteryConfig):
     intensity = model.sample_intensity(rng, weekday)
     parts = [model.sample(rng, weekday, s.n_chargers, intensity) for s in stations]
+    parts = [residential_sessions(p) if s.session_profile == "residential" else p for p, s in zip(parts, stations, strict=True)]
     station = np.concatenate([np.full(p.arrival_h.size, i) for i, p in enumerate(parts)])
     return assign_sessions(
         np.concatenate([p.arrival_h for p in parts]), np.concatenate([p.stay_h for p in parts]),

@@ -34,6 +34,9 @@ import numpy as np
 PERIOD_EDGES_H: tuple[float, ...] = (0.0, 6.0, 12.0, 18.0, 24.0)
 #: Minimum number of fitting sessions for a period to get its own parameters.
 MIN_PERIOD_SESSIONS = 20
+#: Time between leaving the workplace charger and plugging in at home, hours (an assumption:
+#: about the mean one-way commute by car in US and Australian cities).
+RESIDENTIAL_COMMUTE_H = 0.5
 
 
 class RawSessions(NamedTuple):
@@ -42,6 +45,30 @@ class RawSessions(NamedTuple):
     arrival_h: np.ndarray  #: arrival, hours after local midnight, in [0, 24)
     stay_h: np.ndarray  #: connection duration, hours (> 0; may run past midnight)
     demand_kwh: np.ndarray  #: energy the driver wants, kWh (> 0, uncapped)
+
+
+def residential_sessions(workplace: RawSessions, commute_h: float = RESIDENTIAL_COMMUTE_H) -> RawSessions:
+    """Evening home-charging sessions of the drivers of ``workplace`` sessions.
+
+    Each driver plugs in at home ``commute_h`` hours after leaving the workplace charger
+    (``arrival + stay + commute_h``) and stays connected until the end of the day (local
+    midnight, the episode's end; the car leaves the next morning, outside the day), asking for
+    the energy of its workplace session (the same driver's daily need). Drivers who would get
+    home at or after midnight do not plug in on this day and are not returned.
+
+    Args:
+        workplace: sessions drawn from the workplace (ACN-fitted) model.
+        commute_h: hours from leaving work to plugging in at home (>= 0).
+
+    Returns:
+        The evening sessions, in the order of ``workplace`` (arrival in [0, 24) h, stay
+        ``24 - arrival`` h, demand unchanged).
+    """
+    if not (np.isfinite(commute_h) and commute_h >= 0):
+        raise ValueError(f"residential_sessions: commute_h must be finite and >= 0 hours, got {commute_h!r}")
+    home = workplace.arrival_h + workplace.stay_h + commute_h
+    keep = home < 24.0
+    return RawSessions(arrival_h=home[keep], stay_h=24.0 - home[keep], demand_kwh=workplace.demand_kwh[keep])
 
 
 @dataclass(frozen=True)

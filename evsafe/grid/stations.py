@@ -14,6 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Session profiles a station can have (:attr:`StationSpec.session_profile`): ``"workplace"``
+#: (the ACN-fitted daytime sessions of the Caltech garage) or ``"residential"`` (the same
+#: drivers plugging in at home after work, :func:`evsafe.data.session_model.residential_sessions`).
+SESSION_PROFILES: tuple[str, ...] = ("workplace", "residential")
+
 
 @dataclass(frozen=True)
 class StationSpec:
@@ -25,6 +30,8 @@ class StationSpec:
         charge_kw: maximum charging power per charger, kW (paper: 22 kW).
         discharge_kw: maximum discharging (V2G) power per charger, kW.
         pv_kwp: installed PV peak power at the station, kWp (paper: 13 kWp).
+        session_profile: who plugs in: ``"workplace"`` (the paper's, ACN-fitted daytime
+            sessions) or ``"residential"`` (evening home charging, see :data:`SESSION_PROFILES`).
     """
 
     bus: int
@@ -32,6 +39,7 @@ class StationSpec:
     charge_kw: float = 22.0
     discharge_kw: float = 22.0
     pv_kwp: float = 13.0
+    session_profile: str = "workplace"
 
     def __post_init__(self) -> None:
         if not isinstance(self.bus, int) or self.bus < 0:
@@ -42,6 +50,9 @@ class StationSpec:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"StationSpec.{name} must be finite and >= 0, got {value!r}")
+        if self.session_profile not in SESSION_PROFILES:
+            raise ValueError(f"StationSpec.session_profile must be one of {SESSION_PROFILES}, "
+                             f"got {self.session_profile!r}")
 
 
 #: The paper's layout (section V): stations at buses 8, 12, 22, 30 of the IEEE 33-bus
