@@ -43,7 +43,7 @@ import contextlib
 import ctypes
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import NamedTuple
 
 import cvxpy as cp
@@ -86,9 +86,29 @@ class OracleSchedule(NamedTuple):
         trade: whether stations trade at each step (``True`` where retail >= wholesale), shape ``(n_steps,)``.
         objective_aud: optimal eq. (13) cost of the day (without the voltage-slack penalty), AUD.
         voltage_slack_pu: total voltage-limit slack used (0 when the limits were feasible), p.u.
-        v_pu: LinDistFlow voltages of the schedule, shape ``(n_steps, n_bus)``.
+        v_pu: the voltages the LP planned with, ``v_lin + offset_pu``, p.u., shape ``(n_steps, n_bus)``
+            (the LinDistFlow voltages of the schedule when the offset is zero).
         binaries: number of exclusivity and import/export binaries the solve needed.
         status: cvxpy status string of the final solve.
+        offset_pu: voltage offset the final LP used (eq. 10 sees ``v_lin + offset``), p.u.,
+            ``(n_steps, n_bus)``; zeros for the paper's LinDistFlow limits.
+        v_lindistflow_pu: LinDistFlow voltages of the schedule (eq. 11), p.u., ``(n_steps, n_bus)``.
+        vvn_lindistflow: bus-steps of ``v_lindistflow_pu`` outside ``[V_lower, V_upper]`` (eq. 14, strict).
+        voltage_model: the voltages the limits were planned on: ``"lindistflow"`` (the paper's),
+            ``"ac"`` (AC-corrected LinDistFlow, :func:`solve_oracle_day_ac`) or ``"none"``
+            (``voltage_limits=False``).
+        iterations: LP solves of the AC iteration that produced this schedule (1 without it).
+        ac_vvn: VVN (eq. 14) of the schedule replayed under exact AC, bus-steps; ``None`` if not replayed.
+        ac_vva_pu: VVA (eq. 15) of that replay, p.u.; ``None`` if not replayed.
+        ac_vvn_idle: AC VVN of the same day with every charger idle (base load and PV alone), for context.
+        ac_vvn_excess: AC-violating bus-steps the idle day does not force (:func:`excess_violations`):
+            the schedule causes them or makes the idle day's violation worse; 0 means the schedule
+            is nowhere less safe under AC than leaving every charger idle.
+        ac_vvn_unplanned: AC-violating bus-steps that the LP planned inside the band
+            (:func:`unplanned_violations`); 0 is the AC iteration's stopping rule.
+        v_ac_pu: AC voltages of the schedule, p.u., ``(n_steps, n_bus)``; ``None`` if not replayed.
+        iteration_log: one ``(ac_vvn_unplanned, ac_vvn_excess, ac_vvn, objective_aud)`` per LP
+            solve of the AC iteration, in order (empty without it).
     """
 
     p_kw: np.ndarray
@@ -98,17 +118,49 @@ class OracleSchedule(NamedTuple):
     v_pu: np.ndarray
     binaries: int
     status: str
+    offset_pu: np.ndarray | None = None
+    v_lindistflow_pu: np.ndarray | None = None
+    vvn_lindistflow: int = 0
+    voltage_model: str = "lindistflow"
+    iterations: int = 1
+    ac_vvn: int | None = None
+    ac_vva_pu: float | None = None
+    ac_vvn_idle: int | None = None
+    ac_vvn_excess: int | None = None
+    ac_vvn_unplanned: int | None = None
+    v_ac_pu: np.ndarray | None = None
+    iteration_log: tuple[tuple[int, int, int, float], ...] = ()
 
 
 class OracleError(RuntimeError):
     """The LP could not be solved (solver failure or an infeasible day without slack)."""
 
 
-def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int = 10) -> OracleSchedule:
-    """Solve one day (see the module docstring). Raises :class:`OracleError` on solver failure."""
+def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int = 10,
+                     voltage_offset_pu: np.ndarray | None = None) -> OracleSchedule:
+    """Solve one day (see the module docstring).
+
+    Args:
+        scenario: the day (perfect foresight: every price, PV, base load and EV of it).
+        problem: network, limits and cost coefficients.
+        max_rounds: rounds of exclusivity binaries before giving up.
+        voltage_offset_pu: per-step, per-bus correction added to the LinDistFlow voltages in the
+            limits of eq. (10): the LP constrains ``v_lin[t, b] + offset[t, b]``, p.u., shape
+            ``(n_steps, n_bus)``. ``None`` (default) is zero everywhere: the paper's LinDistFlow
+            limits, exactly as before the offset existed. :func:`solve_oracle_day_ac` sets it
+            to ``v_ac - v_lin`` of the previous iterate.
+
+    Returns:
+        The schedule; its AC fields (``ac_vvn`` ...) are ``None`` (no AC replay is done here).
+
+    Raises:
+        OracleError: solver failure, or exclusivity not reached in ``max_rounds``.
+        ValueError: ``voltage_offset_pu`` has the wrong shape or non-finite entries.
+    """
+    offset = _check_offset(voltage_offset_pu, scenario, problem)
     exclusive: np.ndarray | None = None
     for _ in range(max_rounds):
-        result, both = _solve(scenario, problem, exclusive)
+        result, both = _solve(scenario, problem, exclusive, offset)
         if not both.any():
             return result
         exclusive = both if exclusive is None else (exclusive | both)
@@ -118,7 +170,27 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
     )
 
 
-def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None):
+def _check_offset(offset: np.ndarray | None, scenario: Scenario, pb: OracleProblem) -> np.ndarray | None:
+    if offset is None:
+        return None
+    arr = np.asarray(offset, dtype=np.float64)
+    shape = (scenario.n_steps, pb.sensitivity_pu_per_kw.shape[0])
+    if arr.shape != shape:
+        raise ValueError(f"voltage_offset_pu must have shape (n_steps, n_bus) = {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(f"voltage_offset_pu must be finite, got {arr[tuple(bad)]!r} at (step, bus) = {tuple(int(i) for i in bad)}")
+    return arr
+
+
+def _lindistflow_base_pu(scenario: Scenario, pb: OracleProblem) -> np.ndarray:
+    """LinDistFlow voltages with every station at 0 kW (base load only), p.u., ``(n_steps, n_bus)`` (eq. 11)."""
+    mult = scenario.base_load_multiplier
+    return (pb.v0_pu + np.outer(mult, pb.sensitivity_pu_per_kw @ pb.base_p_kw)
+            + np.outer(mult, pb.sensitivity_pu_per_kvar @ pb.base_q_kvar))
+
+
+def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, offset: np.ndarray | None):
     stations = tuple(pb.stations)
     sched = build_charger_schedule(scenario, stations)
     n_steps, dt = scenario.n_steps, scenario.dt_h
@@ -202,9 +274,10 @@ def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None):
 
     # eqs. (7), (8), (11): LinDistFlow voltages at every bus and step; eq. (10): their limits below.
     buses = layout.station_bus
-    mult = scenario.base_load_multiplier
-    v_base = (pb.v0_pu + np.outer(mult, pb.sensitivity_pu_per_kw @ pb.base_p_kw)
-              + np.outer(mult, pb.sensitivity_pu_per_kvar @ pb.base_q_kvar))  # (n_steps, n_bus)
+    v_lin_base = _lindistflow_base_pu(scenario, pb)  # (n_steps, n_bus)
+    v_base = v_lin_base
+    if offset is not None:  # the AC correction: the limits see v_lin + offset (None: exactly the paper's model)
+        v_base = v_lin_base + offset
     s_st = pb.sensitivity_pu_per_kw[:, buses]  # (n_bus, n_st)
     v = v_base + net @ s_st.T
     slack_total = 0.0
@@ -231,11 +304,244 @@ def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None):
         pc, pd = np.maximum(p_ch.value, 0.0), np.maximum(p_dis.value, 0.0)
         both = (pc > EXCLUSIVITY_TOL_KW) & (pd > EXCLUSIVITY_TOL_KW)
         p_kw[t_idx, ch_idx] = pc - pd
-    v_val = v_base + (np.asarray(net.value) @ s_st.T)
+    station_dv = np.asarray(net.value) @ s_st.T
+    v_val = v_base + station_dv
+    v_lin = v_val if offset is None else v_lin_base + station_dv
     result = OracleSchedule(p_kw=p_kw, trade=trade, objective_aud=float(objective.value),
                             voltage_slack_pu=slack_total, v_pu=v_val, binaries=n_binaries,
-                            status=str(prob.status))
+                            status=str(prob.status),
+                            offset_pu=np.zeros_like(v_val) if offset is None else offset.copy(),
+                            v_lindistflow_pu=v_lin,
+                            vvn_lindistflow=_vvn(v_lin, pb.v_lower_pu, pb.v_upper_pu),
+                            voltage_model="lindistflow" if pb.voltage_limits else "none")
     return result, both
+
+
+# --- the AC correction (exact AC replay of a schedule, offsets, iteration) ---------------------
+
+#: Default extra LP limit margin of the AC iteration, p.u. (the LP always keeps
+#: ``OracleProblem.limit_margin_pu`` = 1e-7). The iteration checks the schedule's AC replay
+#: itself, so the oracle needs no margin: at 0 every one of the 15 default test days ends with no
+#: unplanned AC violation after 2 LP solves (docs/baselines.md); each 1e-5 p.u. of margin costs
+#: about 0.03 AUD per day there. The MPC, which plans on forecasts, sets its own.
+AC_MARGIN_PU = 0.0
+#: Default number of LP solves of the AC iteration (the first one is the LinDistFlow plan).
+AC_MAX_ITERATIONS = 8
+#: A schedule's AC voltage counts as "no worse than idle" within this tolerance, p.u.
+IDLE_TOL_PU = 1e-6
+
+#: ``(station_net_kw (n_stations,), step) -> (p_kw (n_bus,), q_kvar (n_bus,))``: per-bus net
+#: consumption, the signature of :meth:`evsafe.envs.EVChargingGridEnv.bus_injections`.
+Injections = Callable[[np.ndarray, int], tuple[np.ndarray, np.ndarray]]
+
+
+def problem_injections(scenario: Scenario, problem: OracleProblem) -> Injections:
+    """The env's injection model (:meth:`~evsafe.envs.EVChargingGridEnv.bus_injections`) rebuilt
+    from ``problem`` for ``scenario``'s base-load multiplier: ``p = base_p_kw * mult[t]`` plus each
+    station's net power (kW) on its bus at unity power factor, ``q = base_q_kvar * mult[t]``.
+
+    Used where no env holds the day (the MPC's forecast days); equal to the env's (tested).
+    """
+    layout = ChargerLayout.from_stations(problem.stations)
+    place = layout.bus_placement_matrix(problem.base_p_kw.shape[0])
+    base_p, base_q = np.asarray(problem.base_p_kw, float), np.asarray(problem.base_q_kvar, float)
+    mult = scenario.base_load_multiplier
+
+    def injections(station_net_kw: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+        return base_p * mult[t] + place @ station_net_kw, base_q * mult[t]
+
+    return injections
+
+
+def station_net_kw(p_kw: np.ndarray, scenario: Scenario, stations: Sequence[StationSpec]) -> np.ndarray:
+    """Station net power of a charger schedule: its chargers' kW minus its PV (kW), ``(n_steps, n_stations)``.
+
+    Args:
+        p_kw: signed charger power, kW, ``(n_steps, n_chargers)``.
+        scenario: the day (its ``pv_kw``, kW, ``(n_steps, n_stations)``).
+        stations: the station layout (charger order station-major).
+    """
+    layout = ChargerLayout.from_stations(stations)
+    return np.asarray(p_kw, float) @ layout.station_sum_matrix().T - scenario.pv_kw
+
+
+def replay_voltages(net_kw: np.ndarray, injections: Injections, model) -> np.ndarray:
+    """Voltages of a voltage model (e.g. :class:`~evsafe.grid.voltage.LightSimAC`) for each step's
+    station net power ``net_kw`` (kW, ``(n_steps, n_stations)``), p.u., ``(n_steps, n_bus)``.
+
+    The model is ``reset()`` first (flat start) and warm-started from step to step, as in the env.
+
+    Raises:
+        PowerFlowDivergedError: the model did not converge at some step (the message names it).
+    """
+    from evsafe.grid.voltage import PowerFlowDivergedError
+
+    model.reset()
+    out = np.empty((net_kw.shape[0], model.n_bus))
+    for t in range(net_kw.shape[0]):
+        try:
+            out[t] = model.voltages(*injections(net_kw[t], t))
+        except PowerFlowDivergedError as err:
+            raise PowerFlowDivergedError(f"step {t}: {err}") from None
+    return out
+
+
+def excess_violations(v_pu: np.ndarray, v_idle_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float,
+                      tol_pu: float = IDLE_TOL_PU) -> np.ndarray:
+    """The bus-steps at which a schedule violates and the day does not force it to, bool, ``(n_steps, n_bus)``.
+
+    A bus-step ``(t, b)`` violates when ``v < V_lower`` or ``v > V_upper`` (eq. 14, the env's
+    strict comparisons). The violation is *forced by the day* (allowed) when the same day with
+    every charger idle (``v_idle``: base load and PV alone) violates the same limit there and the
+    schedule is no further out: ``v_idle < V_lower`` and ``v >= v_idle - tol`` (low side), or
+    ``v_idle > V_upper`` and ``v <= v_idle + tol`` (high side). Every other violation is excess:
+    the schedule causes it, or makes a violation of the day worse than idle by more than ``tol``.
+
+    Args:
+        v_pu: the schedule's voltages, p.u., ``(n_steps, n_bus)``.
+        v_idle_pu: the idle day's voltages under the same model, p.u., ``(n_steps, n_bus)``.
+        v_lower_pu, v_upper_pu: the limits of eq. (10), p.u.
+        tol_pu: tolerance of "no further out than idle", p.u.
+    """
+    low, high = v_pu < v_lower_pu, v_pu > v_upper_pu
+    forced_low = (v_idle_pu < v_lower_pu) & (v_pu >= v_idle_pu - tol_pu)
+    forced_high = (v_idle_pu > v_upper_pu) & (v_pu <= v_idle_pu + tol_pu)
+    return (low & ~forced_low) | (high & ~forced_high)
+
+
+def _vvn(v_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float) -> int:
+    return int(np.count_nonzero((v_pu < v_lower_pu) | (v_pu > v_upper_pu)))
+
+
+def _vva(v_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float) -> float:
+    return float(np.sum(np.maximum(v_lower_pu - v_pu, 0.0) + np.maximum(v_pu - v_upper_pu, 0.0)))
+
+
+def idle_voltages(scenario: Scenario, injections: Injections, model) -> np.ndarray:
+    """Voltages of ``scenario`` with every charger idle (station net power ``-PV``), p.u., ``(n_steps, n_bus)``."""
+    return replay_voltages(-np.asarray(scenario.pv_kw, float), injections, model)
+
+
+def with_ac_report(schedule: OracleSchedule, scenario: Scenario, problem: OracleProblem, ac_model,
+                   injections: Injections | None = None, v_idle_pu: np.ndarray | None = None) -> OracleSchedule:
+    """``schedule`` with its AC fields filled: the schedule and the idle day replayed under ``ac_model``.
+
+    Args:
+        schedule: a solved day of ``scenario``.
+        scenario, problem: what it was solved for.
+        ac_model: an exact AC voltage model (:class:`~evsafe.grid.voltage.LightSimAC`).
+        injections: the injection model (default :func:`problem_injections`).
+        v_idle_pu: the idle day's AC voltages if already known, p.u., ``(n_steps, n_bus)``.
+    """
+    inj = injections if injections is not None else problem_injections(scenario, problem)
+    v_idle = v_idle_pu if v_idle_pu is not None else idle_voltages(scenario, inj, ac_model)
+    v_ac = replay_voltages(station_net_kw(schedule.p_kw, scenario, problem.stations), inj, ac_model)
+    lo, hi = problem.v_lower_pu, problem.v_upper_pu
+    return schedule._replace(
+        ac_vvn=_vvn(v_ac, lo, hi), ac_vva_pu=_vva(v_ac, lo, hi), ac_vvn_idle=_vvn(v_idle, lo, hi),
+        ac_vvn_excess=int(np.count_nonzero(excess_violations(v_ac, v_idle, lo, hi))),
+        ac_vvn_unplanned=int(np.count_nonzero(unplanned_violations(v_ac, schedule.v_pu, lo, hi))), v_ac_pu=v_ac,
+    )
+
+
+def unplanned_violations(v_pu: np.ndarray, v_plan_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float) -> np.ndarray:
+    """The bus-steps at which ``v`` violates (eq. 14, strict) but the plan ``v_plan`` did not, bool, ``(n_steps, n_bus)``.
+
+    For an LP schedule, ``v_plan`` are the voltages the LP planned with (``OracleSchedule.v_pu``):
+    a planned violation is one the LP accepted through its penalised slack because no schedule
+    avoids it at a lower cost (the least-violating schedule); an unplanned one is an error of the
+    voltage model the LP used, which the AC iteration removes.
+    """
+    viol = (v_pu < v_lower_pu) | (v_pu > v_upper_pu)
+    planned = (v_plan_pu < v_lower_pu) | (v_plan_pu > v_upper_pu)
+    return viol & ~planned
+
+
+def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, injections: Injections | None = None,
+                        max_iterations: int = AC_MAX_ITERATIONS, margin_pu: float = AC_MARGIN_PU,
+                        initial_offset_pu: np.ndarray | None = None, max_rounds: int = 10) -> OracleSchedule:
+    """The oracle day planned on AC-corrected LinDistFlow voltages, iterated until consistent with exact AC.
+
+    Iteration ``k = 1, 2, ...`` (at most ``max_iterations`` LP solves):
+
+    1. solve the LP (:func:`solve_oracle_day`) with the limits of eq. (10) on ``v_lin + offset``,
+       tightened by ``margin_pu`` on both sides (``offset`` = 0 at ``k = 1``, i.e. the paper's
+       LinDistFlow plan, or ``initial_offset_pu``);
+    2. replay the schedule under exact AC (``ac_model`` with the env's injection model);
+    3. stop when the replay has no *unplanned* violation (:func:`unplanned_violations`: every
+       AC-violating bus-step is one the LP planned as a violation through its penalised slack,
+       i.e. one the least-violating schedule cannot avoid); stop also when the iterate is not
+       better than the best so far (fewer unplanned bus-steps, then less unplanned VVA), or when
+       the offset no longer changes (a fixed point); else set ``offset = v_ac - v_lin`` of this
+       schedule and repeat.
+
+    At an offset equal to ``v_ac - v_lin`` of the schedule the LP's voltages are the AC voltages,
+    so the stopping point is the LP of eq. (13) (with its slack penalty) solved on AC voltages,
+    linearised at its own solution. The best iterate is returned with its AC fields filled
+    (``ac_vvn``, ``ac_vvn_idle``, ``ac_vvn_excess`` against the idle day, :func:`excess_violations`),
+    ``iterations`` = the LP solves made and ``iteration_log`` one row per solve.
+
+    Args:
+        scenario, problem: the day and the problem (``problem.voltage_limits`` must be ``True``).
+        ac_model: exact AC voltage model (:class:`~evsafe.grid.voltage.LightSimAC` on the env's network).
+        injections: injection model (default :func:`problem_injections`; the oracle policy passes
+            the env's ``bus_injections``).
+        max_iterations: most LP solves (>= 1).
+        margin_pu: the LP keeps ``v_lin + offset`` within ``[V_lower + margin, V_upper - margin]``
+            where it can, p.u. (>= 0; at least ``problem.limit_margin_pu`` is kept).
+        initial_offset_pu: offset of the first solve, p.u., ``(n_steps, n_bus)`` (default zeros).
+        max_rounds: exclusivity rounds per LP solve (:func:`solve_oracle_day`).
+
+    Raises:
+        ValueError: a bad argument (named).
+        OracleError: a solve failed, or the AC power flow diverged on a schedule.
+    """
+    if not problem.voltage_limits:
+        raise ValueError("solve_oracle_day_ac: problem.voltage_limits is False; there are no limits to correct")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+        raise ValueError(f"solve_oracle_day_ac: max_iterations must be an int >= 1, got {max_iterations!r}")
+    if not (np.isfinite(margin_pu) and 0.0 <= margin_pu < 0.5 * (problem.v_upper_pu - problem.v_lower_pu)):
+        raise ValueError(f"solve_oracle_day_ac: margin_pu must lie in [0, (V_upper - V_lower) / 2), got {margin_pu!r}")
+    from evsafe.grid.voltage import PowerFlowDivergedError
+
+    pb = problem._replace(limit_margin_pu=max(float(margin_pu), problem.limit_margin_pu))
+    inj = injections if injections is not None else problem_injections(scenario, problem)
+    lo, hi = problem.v_lower_pu, problem.v_upper_pu
+    try:
+        v_idle = idle_voltages(scenario, inj, ac_model)
+    except PowerFlowDivergedError as err:
+        raise OracleError(f"oracle: AC power flow of scenario {scenario.name!r} with every charger idle "
+                          f"diverged ({err}); plan with voltage_model='lindistflow'") from None
+    idle_vvn = _vvn(v_idle, lo, hi)
+    offset = _check_offset(initial_offset_pu, scenario, problem)
+    best: OracleSchedule | None = None
+    best_key: tuple[int, float] | None = None
+    log: list[tuple[int, int, int, float]] = []
+    for k in range(1, int(max_iterations) + 1):
+        sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset)
+        try:
+            v_ac = replay_voltages(station_net_kw(sched.p_kw, scenario, problem.stations), inj, ac_model)
+        except PowerFlowDivergedError as err:
+            raise OracleError(f"oracle: AC replay of scenario {scenario.name!r} diverged at iteration {k} ({err})") from None
+        unplanned = unplanned_violations(v_ac, sched.v_pu, lo, hi)
+        n_unplanned = int(np.count_nonzero(unplanned))
+        n_excess = int(np.count_nonzero(excess_violations(v_ac, v_idle, lo, hi)))
+        log.append((n_unplanned, n_excess, _vvn(v_ac, lo, hi), sched.objective_aud))
+        key = (n_unplanned, _vva(np.where(unplanned, v_ac, 0.5 * (lo + hi)), lo, hi))
+        improved = best_key is None or key < best_key
+        if improved:
+            best, best_key = sched._replace(
+                voltage_model="ac", ac_vvn=_vvn(v_ac, lo, hi), ac_vva_pu=_vva(v_ac, lo, hi), ac_vvn_idle=idle_vvn,
+                ac_vvn_excess=n_excess, ac_vvn_unplanned=n_unplanned, v_ac_pu=v_ac,
+            ), key
+        if n_unplanned == 0 or not improved:
+            break
+        new_offset = v_ac - sched.v_lindistflow_pu
+        if offset is not None and np.max(np.abs(new_offset - offset)) <= 1e-12:
+            break  # a fixed point: the next LP would be this one
+        offset = new_offset
+    assert best is not None
+    return best._replace(iterations=len(log), iteration_log=tuple(log))
 
 
 @contextlib.contextmanager
@@ -290,5 +596,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     )
 
 
-__all__: Sequence[str] = ["OracleError", "OracleProblem", "OracleSchedule", "solve_oracle_day",
-                          "oracle_problem_from_env"]
+__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "IDLE_TOL_PU", "Injections", "OracleError",
+                          "OracleProblem", "OracleSchedule", "excess_violations", "idle_voltages",
+                          "oracle_problem_from_env", "problem_injections", "replay_voltages", "solve_oracle_day",
+                          "solve_oracle_day_ac", "station_net_kw", "unplanned_violations", "with_ac_report"]
