@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from evsafe.data.presets import PRESET_NAMES
 from evsafe.grid.voltage import TRAINING_VOLTAGE_MODELS, VOLTAGE_MODELS
 from evsafe.training.config import ALGOS, ExperimentConfig, load_config, with_overrides
 
@@ -51,14 +52,16 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="evaluate a trained model on the test days")
     p.add_argument("model", help="a run folder (with model.zip) or a model .zip beside its config.yaml")
-    p.add_argument("--voltage-model", choices=VOLTAGE_MODELS)
-    p.add_argument("--out", help="folder for the CSV and markdown tables (default: RUN_DIR/evaluation)")
+    p.add_argument("--voltage-model", choices=VOLTAGE_MODELS, default="ac",
+                   help="voltage model that judges safety (default: ac; LinDistFlow columns are reported beside)")
+    p.add_argument("--out", help="folder for the CSV and markdown tables (default: RUN_DIR/evaluation/<model>)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar over the test days")
 
     p = sub.add_parser("baseline", help="evaluate a reference policy on the test days")
     p.add_argument("policy", choices=("uncontrolled", "rule_based", "oracle"))
     _add_common(p)
-    p.add_argument("--voltage-model", choices=VOLTAGE_MODELS)
+    p.add_argument("--voltage-model", choices=VOLTAGE_MODELS, default="ac",
+                   help="voltage model that judges safety (default: ac; LinDistFlow columns are reported beside)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar over the test days")
 
     p = sub.add_parser("reproduce", help="the Table I sweep: SACL, SAC, DDPG over seeds plus the reference policies")
@@ -73,6 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, help="override the training episodes of every run")
     p.add_argument("--no-beta-sweep", action="store_true", help="skip the beta in {0, 0.5, 1} sweep (Fig. 4)")
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
+    _add_preset(p)
     p.add_argument("--out", default="results", help="results folder (default: ./results)")
     p.add_argument("--no-progress", action="store_true", help="hide the bar of finished training runs")
 
@@ -89,7 +93,13 @@ def _parser() -> argparse.ArgumentParser:
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="experiment YAML file (see experiments/)")
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
+    _add_preset(p)
     p.add_argument("--out", help="output folder")
+
+
+def _add_preset(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--preset", choices=PRESET_NAMES,
+                   help="scenario preset: station layout and base-load level (default: the config's, else stressed)")
 
 
 def _config(args: argparse.Namespace) -> ExperimentConfig:
@@ -98,7 +108,7 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
         config, algo=getattr(args, "algo", None), seed=getattr(args, "seed", None),
         timesteps=getattr(args, "timesteps", None), episodes=getattr(args, "episodes", None),
         beta=getattr(args, "beta", None), voltage_model=getattr(args, "train_voltage_model", None),
-        data_dir=getattr(args, "data_dir", None), source=args.config or "command line")
+        data_dir=getattr(args, "data_dir", None), preset=getattr(args, "preset", None), source=args.config or "command line")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

@@ -12,7 +12,11 @@ per day, all summed from the env's ``info`` (so every policy is scored by the sa
 ``unfinished_kwh``
     UD of Table I: demand not met at departure, kWh (eq. 12 / sigma).
 ``vvn``, ``vva_pu``
-    VVN and VVA of Table I (eqs. 14-15) summed over buses and steps (count; p.u.).
+    VVN and VVA of Table I (eqs. 14-15) summed over buses and steps (count; p.u.), under the
+    evaluation's voltage model: exact AC (``"ac"``) by default, the judge of every table.
+``vvn_lindistflow``, ``vva_lindistflow``
+    the same under the paper's LinDistFlow (eq. 11) for the same bus injections
+    (:meth:`~evsafe.envs.EVChargingGridEnv.bus_injections`), beside the judge's numbers.
 ``safety_cost``
     sum of ``info["cost"]`` (eq. 16 with the env's beta).
 ``reward_aud``
@@ -50,7 +54,7 @@ import pandas as pd
 #: Day-row metric columns, in report order.
 DAY_METRICS: tuple[str, ...] = (
     "cost_aud", "energy_cost_aud", "degradation_cost_aud", "unmet_penalty_aud", "unfinished_kwh",
-    "vvn", "vva_pu", "safety_cost", "reward_aud", "bought_kwh", "sold_kwh", "traded_kwh",
+    "vvn", "vva_pu", "vvn_lindistflow", "vva_lindistflow", "safety_cost", "reward_aud", "bought_kwh", "sold_kwh", "traded_kwh",
     "pv_kwh", "pv_used_kwh", "clipped_kwh", "turned_away",
 )
 
@@ -99,10 +103,12 @@ class EvaluationResult:
     def to_markdown(self, name: str = "policy") -> str:
         """Table I layout for this policy (totals over the days)."""
         t = self.totals
-        return ("| Policy | Cost (AUD) | UD (kWh) | VVN | VVA (p.u.) | Days | Voltage model |\n"
-                "|---|---|---|---|---|---|---|\n"
+        return ("| Policy | Cost (AUD) | UD (kWh) | VVN | VVA (p.u.) | VVN LinDistFlow | VVA LinDistFlow (p.u.) "
+                "| Days | Voltage model |\n"
+                "|---|---|---|---|---|---|---|---|---|\n"
                 f"| {name} | {t['cost_aud']:.1f} | {t['unfinished_kwh']:.1f} | {t['vvn']:.0f} | "
-                f"{t['vva_pu']:.3f} | {len(self.days)} | {self.voltage_model} |")
+                f"{t['vva_pu']:.3f} | {t['vvn_lindistflow']:.0f} | {t['vva_lindistflow']:.3f} | {len(self.days)} | "
+                f"{self.voltage_model} |")
 
     def write(self, out_dir: str | Path, name: str = "policy") -> Path:
         """Write ``days.csv``, ``summary.csv`` and ``table.md`` (and ``steps.csv``) into ``out_dir``."""
@@ -171,8 +177,13 @@ class _SchedulePolicy:
         return self.schedule[self._day, self._env.t]
 
 
-def make_eval_env(scenarios: Any = None, voltage_model: str | None = None, **env_kwargs: Any):
-    """An :class:`EVChargingGridEnv` for evaluation (``voltage_model`` overrides the config's)."""
+#: The voltage model every evaluation judges safety with unless told otherwise.
+JUDGE_VOLTAGE_MODEL = "ac"
+
+
+def make_eval_env(scenarios: Any = None, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, **env_kwargs: Any):
+    """An :class:`EVChargingGridEnv` for evaluation (``voltage_model`` overrides the config's;
+    default exact AC, ``None`` keeps the config's)."""
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
     if voltage_model is not None:
@@ -180,7 +191,7 @@ def make_eval_env(scenarios: Any = None, voltage_model: str | None = None, **env
     return EVChargingGridEnv(scenarios=scenarios, **env_kwargs)
 
 
-def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_model: str | None = None,
+def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_model: str | None = JUDGE_VOLTAGE_MODEL,
              days: Sequence[int] | None = None, record_steps: bool = False, env: Any = None,
              progress: bool = False, **env_kwargs: Any) -> EvaluationResult:
     """Run ``policy`` over the days of ``split`` in order and collect the metrics.
@@ -189,11 +200,13 @@ def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_mo
         policy: SB3 model, callable ``obs -> action``, action schedule, or :class:`DayPolicy`.
         scenarios: a :class:`~evsafe.data.ScenarioSet` (``None``: the env's default).
         split: ``"test"`` (default) or ``"train"``.
-        voltage_model: evaluate under this voltage model (e.g. ``"ac"`` for a policy trained on
-            ``"lindistflow"``); ``None`` keeps the env config's.
+        voltage_model: judge under this voltage model: exact AC (``"ac"``) by default, whatever
+            the policy trained under; ``None`` keeps the env config's. LinDistFlow's VVN / VVA of
+            the same injections are reported beside it (``vvn_lindistflow``, ``vva_lindistflow``).
         days: positions in the split (default: all, in order).
         record_steps: also keep per-step traces and voltages (for plots).
-        env: an existing env to evaluate in (then ``scenarios``/``env_kwargs`` are not used).
+        env: an existing env to evaluate in (then ``scenarios``/``env_kwargs``/``voltage_model``
+            are not used: the env's own voltage model judges).
         progress: show a progress bar over the days on stderr (off by default).
         **env_kwargs: :class:`~evsafe.envs.EVChargingGridConfig` fields.
     """
@@ -202,6 +215,11 @@ def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_mo
     all_days = base.scenarios.days(split)
     day_list = list(range(len(all_days))) if days is None else list(days)
     pol = _as_day_policy(policy, len(day_list))
+    from evsafe.envs import physics
+    from evsafe.grid.voltage import LinDistFlow
+
+    lin = LinDistFlow(base.network)  # the paper's model, beside the judge
+    v_lo, v_hi = base.config.v_lower, base.config.v_upper
     rows, step_rows, volts = [], [], []
     for day in _progress(day_list, f"{split} days ({base.config.voltage_model})", progress):
         obs, _ = env.reset(options={"split": split, "day": day})
@@ -223,6 +241,9 @@ def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_mo
             acc["unfinished_kwh"] += info["unmet_kwh"]
             acc["vvn"] += info["vvn"]
             acc["vva_pu"] += info["vva"]
+            v_lin = lin.voltages(*base.bus_injections(info["station_net_kw"], info["step"]))
+            acc["vvn_lindistflow"] += physics.voltage_violation_number(v_lin, v_lo, v_hi)
+            acc["vva_lindistflow"] += physics.voltage_violation_amount(v_lin, v_lo, v_hi)
             acc["safety_cost"] += info["cost"]
             acc["bought_kwh"] += float(np.sum(info["grid_import_kw"])) * dt
             acc["sold_kwh"] += float(np.sum(info["grid_export_kw"])) * dt
@@ -267,7 +288,7 @@ def _step_row(day: int, info: dict[str, Any], dt: float) -> dict[str, Any]:
 
 # --- run folders and reference policies (used by the CLI and the sweep) ------------------------
 
-def evaluate_run(run: str | Path, voltage_model: str | None = None, out_dir: str | Path | None = None,
+def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
                  record_steps: bool = False, progress: bool = False) -> tuple[EvaluationResult, Path]:
     """Evaluate the final model of a run folder on all its test days; writes the tables.
 
@@ -305,7 +326,7 @@ def baseline_policy(name: str):
     return factories[name]()
 
 
-def evaluate_baseline(name: str, config, voltage_model: str | None = None, out_dir: str | Path | None = None,
+def evaluate_baseline(name: str, config, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
                       record_steps: bool = False, progress: bool = False) -> EvaluationResult:
     """Evaluate a reference policy on the test days of ``config``'s scenarios; writes the tables.
 

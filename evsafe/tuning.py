@@ -18,6 +18,8 @@ suggested parameters.
 
 from __future__ import annotations
 
+import json
+
 import csv
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -126,7 +128,7 @@ def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | Non
         result, _ = evaluate_run(run_dir)
         totals = result.totals
         n_days = len(result.days)
-        cost_limit = config.algo_params().get("cost_limit")
+        cost_limit = json.loads((run_dir / "run.json").read_text()).get("cost_limit")  # resolved d, per day
         for key in TRIAL_METRICS:
             trial.set_user_attr(key, float(totals[key]))
         trial.set_user_attr("run_dir", str(run_dir.relative_to(out)))

@@ -2,15 +2,18 @@
 # `evsafe reproduce --config experiments/table1.yaml` is the same run as `evsafe reproduce`
 # (tests/test_cli.py keeps this file equal to the built-in defaults). `--quick` lowers only the
 # budget (evsafe.reproduce.QUICK_OVERRIDES). Units: cost_penalty_mu in AUD per unit of safety cost;
-# env: fields of evsafe.envs.EVChargingGridConfig beyond the paper's defaults (lindistflow, beta 0.5,
-# limits 0.95 / 1.05 p.u., sigma 3.0 AUD/kWh): evsafe's training formulation (docs/tuning.md);
+# env: fields of evsafe.envs.EVChargingGridConfig beyond the paper's defaults (beta 0.5, limits
+# 0.95 / 1.05 p.u., sigma 3.0 AUD/kWh): evsafe's training formulation (docs/tuning.md), trained
+# under exact AC (voltage_model: ac, the judge of every table); data.preset: the scenario preset
+# (stressed: where safety binds, docs/calibration.md); sacl's cost_limit_fraction: the daily
+# safety-cost budget as a fraction of uncontrolled charging's at the run's beta;
 # train in episodes of one day (96 steps of 0.25 h) over all n_envs copies; energy credit in AUD/kWh.
 # The paper's own formulation is experiments/table1_paper.yaml.
 algo: sacl
 seed: 0
 env:
   stations: null
-  voltage_model: lindistflow
+  voltage_model: ac
   v_lower: 0.95
   v_upper: 1.05
   beta: 0.5
@@ -29,6 +32,7 @@ data:
   sessions: null
   prices: null
   solar: null
+  preset: stressed
   split_seed: 0
   validation_days: 0
 train:
@@ -54,7 +58,8 @@ algos:
     - 256
     ent_coef: 0.001
     n_steps: 16
-    cost_limit: 0.25
+    cost_limit: null
+    cost_limit_fraction: 0.1
     lambda_init: 0.0
     lambda_lr: 0.001
     lambda_max: 20.0

@@ -1,7 +1,8 @@
 # The paper's formulation (Table I as the paper trains it), kept reproducible next to evsafe's
 # defaults: per-charger power actions (action_mode: power, a P^ch / a P^disch projected onto the
 # feasible interval), the paper's observation, one trading action per station, no reward credit,
-# one env, scalar Lagrange multiplier, 100 training days. Hyperparameters are the ones tuned for
+# one env, scalar Lagrange multiplier, 100 training days, the paper's layout (data.preset: paper)
+# and its voltage model (LinDistFlow) in training. Hyperparameters are the ones tuned for
 # this formulation in docs/tuning.md (16-step returns, fixed entropy 0.01).
 #   evsafe reproduce --config experiments/table1_paper.yaml --out results/paper
 algo: sacl
@@ -27,6 +28,7 @@ data:
   sessions: null
   prices: null
   solar: null
+  preset: paper
   split_seed: 0
   validation_days: 0
 train:
@@ -52,7 +54,8 @@ algos:
     - 256
     ent_coef: 0.01
     n_steps: 16
-    cost_limit: 0.25
+    cost_limit: null
+    cost_limit_fraction: 0.1
     lambda_init: 0.0
     lambda_lr: 0.001
     lambda_max: 20.0

@@ -1,6 +1,7 @@
 """Reproducible train / test sets of day scenarios, from the embedded default or from files.
 
-Embedded default (:meth:`ScenarioSet.default`, no files, no network): ``n_days`` distinct
+Embedded default (:meth:`ScenarioSet.default`, no files, no network), on the station layout
+and base-load level of a preset (:mod:`evsafe.data.presets`, default ``"stressed"``): ``n_days`` distinct
 days of the SimBench year 2016 drawn with the seed; each day takes its base-load
 multiplier and PV from SimBench (same calendar day), EV sessions from the ACN-fitted
 :class:`~evsafe.data.session_model.SessionModel` (weekday/weekend of that date), the
@@ -33,8 +34,8 @@ from evsafe.data.price_model import WholesalePriceModel
 from evsafe.data.resample import resample_power_kw, resample_price, steps_per_day
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
 from evsafe.data.session_model import RESIDENTIAL_COMMUTE_H, RawSessions, SessionModel, residential_sessions
+from evsafe.data.presets import DEFAULT_PRESET, get_preset
 from evsafe.data.simbench_profiles import (
-    DEFAULT_PEAK_LOAD_MULTIPLIER,
     SIMBENCH_DAYS,
     base_load_multiplier,
     pv_kw,
@@ -42,7 +43,7 @@ from evsafe.data.simbench_profiles import (
     simbench_day_index,
 )
 from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
-from evsafe.grid.stations import PAPER_STATIONS, StationSpec
+from evsafe.grid.stations import StationSpec
 
 #: Default number of days of the embedded default (60 train + 15 test with the default split).
 DEFAULT_N_DAYS = 75
@@ -141,12 +142,13 @@ class ScenarioSet:
     def default(
         cls,
         seed: int = 0,
-        stations: Sequence[StationSpec] = PAPER_STATIONS,
+        stations: Sequence[StationSpec] | None = None,
         dt_h: float = DEFAULT_DT_H,
         n_days: int = DEFAULT_N_DAYS,
         test_fraction: float = DEFAULT_TEST_FRACTION,
         *,
-        peak_load_multiplier: float = DEFAULT_PEAK_LOAD_MULTIPLIER,
+        preset: str = DEFAULT_PRESET,
+        peak_load_multiplier: float | None = None,
         load_normalisation: str = "daily",
         tariff: TOUTariff | None = None,
         battery: BatteryConfig | None = None,
@@ -157,20 +159,25 @@ class ScenarioSet:
 
         Args:
             seed: seeds the day choice, sessions, prices, arrival energies and the split.
-            stations: station layout.
+            stations: station layout; ``None`` = the preset's.
             dt_h: step, hours (24 h must be a whole number of steps); default
                 :data:`~evsafe.data.scenario.DEFAULT_DT_H` (0.25 h).
             n_days: number of distinct SimBench days, 2 ... 366.
             test_fraction: share of days in ``test``.
-            peak_load_multiplier: base-load multiplier at the day's peak quarter-hour
-                (default :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER`,
-                calibrated in docs/calibration.md).
+            preset: scenario preset (:mod:`evsafe.data.presets`: ``"paper"`` or ``"stressed"``,
+                default :data:`~evsafe.data.presets.DEFAULT_PRESET`): the station layout and
+                base-load level used where ``stations`` / ``peak_load_multiplier`` are ``None``.
+            peak_load_multiplier: base-load multiplier at the day's peak quarter-hour; ``None`` =
+                the preset's (calibrated in docs/calibration.md).
             load_normalisation: ``"daily"`` (each day peaks at ``peak_load_multiplier``) or
                 ``"annual"`` (the SimBench annual peak does), see
                 :func:`~evsafe.data.simbench_profiles.base_load_multiplier`.
             tariff, battery, session_model, price_model: overrides of the defaults.
         """
-        stations = _validate(stations, dt_h, test_fraction)
+        chosen_preset = get_preset(preset)
+        stations = _validate(chosen_preset.stations if stations is None else stations, dt_h, test_fraction)
+        if peak_load_multiplier is None:
+            peak_load_multiplier = chosen_preset.peak_load_multiplier
         if not isinstance(n_days, (int, np.integer)) or not 1 <= n_days <= SIMBENCH_DAYS:
             raise ValueError(f"n_days must be an integer in [1, {SIMBENCH_DAYS}], got {n_days!r}")
         tariff = tariff or TOUTariff()
@@ -195,7 +202,7 @@ class ScenarioSet:
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
         source = (
-            f"embedded default, seed {seed}: {n_days} SimBench-2016 days (base load peak multiplier "
+            f"embedded default, preset {preset!r}, seed {seed}: {n_days} SimBench-2016 days (base load peak multiplier "
             f"{peak_load_multiplier}, {load_normalisation} normalisation; PV), sessions from {session_model.meta.get('source', 'session model')} fit "
             f"{session_model.meta.get('span_local')}, sell price from {price_model.meta.get('source', 'price model')} "
             f"fit {price_model.meta.get('span_nem_time')}, TOU buy tariff"
@@ -210,13 +217,14 @@ class ScenarioSet:
         prices: str | Path | pd.Series | None = None,
         solar: str | Path | pd.Series | None = None,
         seed: int = 0,
-        stations: Sequence[StationSpec] = PAPER_STATIONS,
+        stations: Sequence[StationSpec] | None = None,
         dt_h: float = DEFAULT_DT_H,
         test_fraction: float = DEFAULT_TEST_FRACTION,
         *,
         start: dt.date | str | None = None,
         end: dt.date | str | None = None,
-        peak_load_multiplier: float = DEFAULT_PEAK_LOAD_MULTIPLIER,
+        preset: str = DEFAULT_PRESET,
+        peak_load_multiplier: float | None = None,
         load_normalisation: str = "daily",
         tariff: TOUTariff | None = None,
         battery: BatteryConfig | None = None,
@@ -230,7 +238,9 @@ class ScenarioSet:
             prices: AEMO price CSV (or the series of :func:`~evsafe.data.load_aemo_prices`).
             solar: Elia solar CSV (or the series of :func:`~evsafe.data.load_elia_solar`).
             seed: seeds session thinning/station choice, arrival energies, defaults and the split.
-            stations, dt_h, test_fraction: as in :meth:`default`.
+            stations, dt_h, test_fraction, preset, peak_load_multiplier: as in :meth:`default`
+                (``"residential"`` stations turn their real sessions into the drivers' evening
+                home sessions, :func:`~evsafe.data.session_model.residential_sessions`).
             start, end: optional inclusive date range of the scenario days.
 
         Days: one scenario per calendar day of the first given source among sessions,
@@ -248,7 +258,10 @@ class ScenarioSet:
         midnight end at midnight. Demand = ``kwh_requested`` where given, else
         ``kwh_delivered``.
         """
-        stations = _validate(stations, dt_h, test_fraction)
+        chosen_preset = get_preset(preset)
+        stations = _validate(chosen_preset.stations if stations is None else stations, dt_h, test_fraction)
+        if peak_load_multiplier is None:
+            peak_load_multiplier = chosen_preset.peak_load_multiplier
         if sessions is None and prices is None and solar is None:
             raise ValueError("from_files needs at least one of sessions, prices, solar "
                              "(use ScenarioSet.default() for the embedded default)")
@@ -336,7 +349,7 @@ class ScenarioSet:
                 sessions=ev, turned_away=away, weekday=day.weekday(),
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
-        source = f"from files, seed {seed}, {len(days)} days {days[0]} .. {days[-1]}: " + "; ".join(notes)
+        source = f"from files, preset {preset!r}, seed {seed}, {len(days)} days {days[0]} .. {days[-1]}: " + "; ".join(notes)
         return cls(tuple(scenarios[i] for i in train), tuple(scenarios[i] for i in test), stations, dt_h, source)
 
 

@@ -190,4 +190,4 @@ def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
 #: (pandapower, experiments/calibrate_base_load.py, 366 SimBench days) the same value gives
 #: 5.55 per day without EVs and 24.0 with all 20 chargers at 22 kW from 17:00 to 21:00.
 #: Numbers and alternatives in docs/calibration.md.
-DEFAULT_PEAK_LOAD_MULTIPLIER = 0.62
+DEFAULT_PEAK_LOAD_MULTIPLIER = 0.59

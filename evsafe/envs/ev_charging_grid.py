@@ -65,6 +65,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES, get_preset
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
 from evsafe.envs import physics
 from evsafe.envs.schedule import ChargerSchedule, build_charger_schedule
@@ -91,9 +92,8 @@ class EVChargingGridConfig:
     ``gymnasium.make("evsafe/EVChargingGrid-v0", **fields)``).
 
     Attributes:
-        stations: station layout; ``None`` = the scenario set's layout (the paper's 4 stations
-            at buses 8, 12, 22, 30 for the embedded default). Dicts are accepted and turned
-            into :class:`StationSpec`.
+        stations: station layout; ``None`` = the scenario set's layout (the ``preset``'s for the
+            embedded default). Dicts are accepted and turned into :class:`StationSpec`.
         voltage_model: ``"lindistflow"`` (eq. 11), ``"ac"`` (lightsim2grid) or ``"pandapower"``.
         v_lower: lower voltage limit ``V_lower``, p.u.
         v_upper: upper voltage limit ``V_upper``, p.u.
@@ -114,6 +114,10 @@ class EVChargingGridConfig:
             typical Li-ion EV cycle life). With the defaults, eq. (6) costs
             0.5 x 12,000 / (60 x 3,000) = 0.033 AUD per kWh of battery throughput.
         scenario_seed: seed of the scenario set (day generation and train/test split).
+        preset: scenario preset of the embedded default / file scenario set
+            (:data:`evsafe.data.presets.PRESET_NAMES`; default ``"stressed"``, the one where
+            safety binds, docs/calibration.md); its station layout is the env's when neither
+            ``stations`` nor a scenario set gives one.
         dt_h: step length for the default / file scenario set, hours (default
             :data:`evsafe.data.DEFAULT_DT_H`, 0.25 h).
         sessions_path, prices_path, solar_path: data files for ``ScenarioSet.from_files``;
@@ -153,6 +157,7 @@ class EVChargingGridConfig:
     kappa_batt: float = 12_000.0
     cycle_life: float = 3_000.0
     scenario_seed: int = 0
+    preset: str = DEFAULT_PRESET
     dt_h: float = DEFAULT_DT_H
     sessions_path: str | None = None
     prices_path: str | None = None
@@ -175,6 +180,8 @@ class EVChargingGridConfig:
                 if not isinstance(s, StationSpec):
                     raise ValueError(f"EVChargingGridConfig.stations[{k}] must be a StationSpec, got {s!r}")
             object.__setattr__(self, "stations", stations)
+        if self.preset not in PRESET_NAMES:
+            raise ValueError(f"EVChargingGridConfig.preset must be one of {PRESET_NAMES}, got {self.preset!r}")
         if self.voltage_model not in VOLTAGE_MODELS:
             raise ValueError(
                 f"EVChargingGridConfig.voltage_model must be one of {VOLTAGE_MODELS}, got {self.voltage_model!r}"
@@ -248,11 +255,12 @@ def _default_scenarios(config: EVChargingGridConfig, stations: tuple[StationSpec
             raise ValueError("EVChargingGridConfig.n_days applies to the embedded default only, not to data files")
         return ScenarioSet.from_files(
             sessions=config.sessions_path, prices=config.prices_path, solar=config.solar_path,
-            seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, **extra,
+            seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, preset=config.preset, **extra,
         )
     if config.n_days is not None:
         extra["n_days"] = config.n_days
-    return ScenarioSet.default(seed=config.scenario_seed, stations=stations, dt_h=config.dt_h, **extra)
+    return ScenarioSet.default(seed=config.scenario_seed, stations=stations, dt_h=config.dt_h,
+                               preset=config.preset, **extra)
 
 
 #: Observation bounds (see ``EVChargingGridEnv.observation_space``): PV per unit of kWp, and
@@ -314,9 +322,7 @@ class EVChargingGridEnv(gym.Env):
         elif set_stations is not None:
             stations = tuple(set_stations)
         else:
-            from evsafe.grid.stations import PAPER_STATIONS
-
-            stations = PAPER_STATIONS
+            stations = get_preset(config.preset).stations
         self.network.check_station_buses(stations, field="EVChargingGridConfig.stations")
         self.stations: tuple[StationSpec, ...] = stations
         self.scenarios = scenarios if scenarios is not None else _default_scenarios(config, stations)

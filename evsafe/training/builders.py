@@ -18,7 +18,7 @@ def build_scenarios(config: ExperimentConfig):
     from evsafe.data import ScenarioSet
 
     files = config.data.resolved_files()
-    kwargs: dict[str, Any] = {"seed": config.data.split_seed, "dt_h": config.env.dt_h}
+    kwargs: dict[str, Any] = {"seed": config.data.split_seed, "dt_h": config.env.dt_h, "preset": config.data.preset}
     if config.env.stations is not None:
         kwargs["stations"] = config.env.stations
     if all(v is None for v in files.values()):
@@ -31,8 +31,9 @@ def build_scenarios(config: ExperimentConfig):
 
 
 def env_config(config: ExperimentConfig, **overrides: Any):
-    """The :class:`~evsafe.envs.EVChargingGridConfig` of an experiment with ``overrides`` applied."""
-    return config.env.replace(**overrides) if overrides else config.env
+    """The :class:`~evsafe.envs.EVChargingGridConfig` of an experiment with ``overrides`` applied
+    (its ``preset`` is the experiment's ``data.preset``, so env and scenarios name the same one)."""
+    return config.env.replace(preset=config.data.preset, **overrides)
 
 
 def load_algorithm(cls: type, path: str | Path, **kwargs: Any):

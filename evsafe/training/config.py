@@ -8,7 +8,7 @@ An experiment file (see ``experiments/*.yaml``) has these top-level keys, each o
     data: {dir: null, ...}     # DataConfig: real-data files, or the embedded default when all are null
     train: {episodes: 200, ...}  # TrainConfig
     algos:                     # rl-zoo style: SB3 constructor keyword arguments per algorithm
-      sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit: 0.25}
+      sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit_fraction: 0.1}
       sac: {..., cost_penalty_mu: 10.0}
       ddpg: {..., action_noise_sigma: 0.1, cost_penalty_mu: 10.0}
 
@@ -75,24 +75,31 @@ class AlgoSpec:
         return getattr(importlib.import_module(module), name)
 
 
+#: SACL's default cost budget rule (``algos.sacl.cost_limit_fraction``): ``cost_limit`` (``d`` of
+#: eq. 19, safety cost per day) = this fraction of the mean daily safety cost ``c_t`` (eq. 16, at
+#: the run's beta and training voltage model) of uncontrolled charging on the run's train days,
+#: so the budget is in the units of ``c_t`` at every beta and binds at each of them
+#: (:func:`evsafe.training.run.uncontrolled_daily_cost`). An explicit ``cost_limit`` number with
+#: ``cost_limit_fraction: null`` sets ``d`` directly.
+COST_LIMIT_FRACTION = 0.1
+
 #: The algorithms. Built-in hyperparameters chosen by the measured studies in docs/tuning.md:
 #: 16-step returns (``n_steps``, an SB3 feature; SACL sums costs the same way); a fixed entropy
 #: coefficient of 0.001 for SAC and SACL (0.01 under the paper's formulation; with the energy
 #: credit of ``train.energy_credit_aud_per_kwh`` the per-step rewards are about ten times smaller
 #: and 0.01 keeps the policy near its random start); for SACL a slow multiplier (``lambda_lr``
 #: 1e-3, ``lambda_max`` 20: a runaway lambda of 50 was measured with 0.05) and two cost critics
-#: aggregated by max; ``cost_limit`` (SACL's ``d``, a "small tolerance" in the paper) 0.25 cost
-#: units per day, i.e. one bus-step violation every two days at beta = 0.5 (the default
-#: scenarios have 1.53 violations per day, cost about 0.77, under uncontrolled charging:
-#: docs/calibration.md); ``cost_penalty_mu`` 10 AUD per unit of safety cost for the penalty
+#: aggregated by max; ``cost_limit`` (SACL's ``d``, a "small tolerance" in the paper) from
+#: :data:`COST_LIMIT_FRACTION`; ``cost_penalty_mu`` 10 AUD per unit of safety cost for the penalty
 #: baselines SAC and DDPG; DDPG action noise std 0.1 (of the action range [-1, 1]).
 ALGO_TABLE: dict[str, AlgoSpec] = {
     "sacl": AlgoSpec(
         "sacl", "evsafe.algos:SACLagrangian",
-        {**_common(), "ent_coef": 0.001, "n_steps": 16, "cost_limit": 0.25, "lambda_init": 0.0,
+        {**_common(), "ent_coef": 0.001, "n_steps": 16, "cost_limit": None,
+         "cost_limit_fraction": COST_LIMIT_FRACTION, "lambda_init": 0.0,
          "lambda_lr": 1.0e-3, "lambda_max": 20.0, "constraint_estimate": "episode",
          "cost_window_episodes": 5, "policy_kwargs": {"n_cost_critics": 2}},
-        logs_cost=True),
+        extra_keys=frozenset({"net_arch", "cost_limit_fraction"}), logs_cost=True),
     "sac": AlgoSpec(
         "sac", "stable_baselines3:SAC",
         {**_common(), "ent_coef": 0.001, "n_steps": 16, "cost_penalty_mu": 10.0},
@@ -113,14 +120,15 @@ DEFAULT_ALGOS: dict[str, dict[str, Any]] = {name: dict(spec.defaults) for name, 
 #: formulation is ``experiments/table1_paper.yaml``. Chosen on validation days
 #: (docs/tuning.md): deadline-feasible charging without V2G (no demand is ever left unmet that
 #: could be met), the extended observation (laxity, headroom, price advantage, TOU lookahead),
-#: one charger action per station, and greedy trading (f = 1 whenever buy >= sell, which is optimal).
-DEFAULT_ENV: dict[str, Any] = {"action_mode": "deadline_g2v", "observation": "extended",
+#: one charger action per station, and greedy trading (f = 1 whenever buy >= sell, which is optimal);
+#: trained under exact AC (``voltage_model: ac``), the model every table judges safety with.
+DEFAULT_ENV: dict[str, Any] = {"voltage_model": "ac", "action_mode": "deadline_g2v", "observation": "extended",
                                "action_granularity": "station", "trading": "greedy"}
 
 #: ``EVChargingGridConfig`` fields that only build the scenario set of ``gymnasium.make``; an
 #: experiment takes its days from ``data:``, so they are rejected in ``env:``.
 SCENARIO_ENV_KEYS: frozenset[str] = frozenset(
-    {"scenario_seed", "sessions_path", "prices_path", "solar_path", "n_days", "test_fraction"})
+    {"scenario_seed", "preset", "sessions_path", "prices_path", "solar_path", "n_days", "test_fraction"})
 
 #: SB3 constructor arguments that evsafe sets itself (env, seed, logging, buffer class).
 _RESERVED_ALGO_KEYS = frozenset(
@@ -137,6 +145,9 @@ class DataConfig:
         dir: a folder laid out like ``../shared/data`` (``acn/*.json``, ``aemo/*.csv``,
             ``elia/*.csv``); any of the three that is missing falls back to the default.
         sessions, prices, solar: explicit files (override ``dir``).
+        preset: scenario preset (:mod:`evsafe.data.presets`): station layout and base-load
+            level; ``"stressed"`` (default, where safety binds) or ``"paper"`` (the paper's
+            layout). ``env.stations``, when given, replaces the preset's layout.
         split_seed: seed of the train/test day split (independent of the RL seed).
         validation_days: when > 0, train on the train days minus this many and evaluate on
             those (``ScenarioSet.carve_validation``, seeded by ``split_seed``) instead of the
@@ -147,6 +158,7 @@ class DataConfig:
     sessions: str | None = None
     prices: str | None = None
     solar: str | None = None
+    preset: str = "stressed"
     split_seed: int = 0
     validation_days: int = 0
 
@@ -246,6 +258,10 @@ class ExperimentConfig:
         if not 0 <= self.train.energy_credit_aud_per_kwh < float("inf"):
             raise ValueError(f"train.energy_credit_aud_per_kwh must be a finite number >= 0, "
                              f"got {self.train.energy_credit_aud_per_kwh!r}")
+        from evsafe.data.presets import PRESET_NAMES
+
+        if self.data.preset not in PRESET_NAMES:
+            raise ValueError(f"data.preset must be one of {PRESET_NAMES}, got {self.data.preset!r}")
         if self.data.validation_days < 0:
             raise ValueError(f"data.validation_days must be >= 0, got {self.data.validation_days!r}")
         if self.train.timesteps is not None and self.train.timesteps <= 0:
@@ -257,6 +273,8 @@ class ExperimentConfig:
                              f"({self.train.n_envs}): every env copy plays whole days")
         for algo, params in self.algos.items():
             validate_algo_params(algo, params, where=f"algos.{algo}")
+            if algo == "sacl":
+                _check_cost_limit(params)
             mu = params.get("cost_penalty_mu", 0.0)
             if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not 0 <= mu < float("inf"):
                 raise ValueError(f"algos.{algo}.cost_penalty_mu must be a finite number >= 0, got {mu!r}")
@@ -296,7 +314,7 @@ def env_to_dict(env: Any) -> dict[str, Any]:
 
 def with_overrides(config: ExperimentConfig, *, algo: str | None = None, seed: int | None = None,
                    episodes: int | None = None, timesteps: int | None = None, beta: float | None = None,
-                   voltage_model: str | None = None, data_dir: str | None = None,
+                   voltage_model: str | None = None, data_dir: str | None = None, preset: str | None = None,
                    algo_params: Mapping[str, Mapping[str, Any]] | None = None,
                    env: Mapping[str, Any] | None = None, data: Mapping[str, Any] | None = None,
                    train: Mapping[str, Any] | None = None, source: str = "overrides") -> ExperimentConfig:
@@ -322,12 +340,26 @@ def with_overrides(config: ExperimentConfig, *, algo: str | None = None, seed: i
         raw["env"]["voltage_model"] = voltage_model
     if data_dir is not None:
         raw["data"]["dir"] = data_dir
+    if preset is not None:
+        raw["data"]["preset"] = preset
     for name, params in (algo_params or {}).items():
         raw["algos"].setdefault(name, {}).update(copy.deepcopy(dict(params)))
     raw["env"].update(env or {})
     raw["data"].update(data or {})
     raw["train"].update(train or {})
     return config_from_dict(raw, source=source)
+
+
+def _check_cost_limit(params: Mapping[str, Any]) -> None:
+    """SACL takes its budget from exactly one of ``cost_limit`` (a number) and ``cost_limit_fraction``."""
+    limit, fraction = params.get("cost_limit"), params.get("cost_limit_fraction")
+    if (limit is None) == (fraction is None):
+        raise ValueError("algos.sacl: set exactly one of cost_limit (the daily safety-cost budget d) and "
+                         f"cost_limit_fraction (d as a fraction of uncontrolled charging's), got cost_limit={limit!r}, "
+                         f"cost_limit_fraction={fraction!r}")
+    if fraction is not None and (isinstance(fraction, bool) or not isinstance(fraction, (int, float))
+                                 or not 0 <= fraction < float("inf")):
+        raise ValueError(f"algos.sacl.cost_limit_fraction must be a finite number >= 0, got {fraction!r}")
 
 
 def algo_class(algo: str):
@@ -385,7 +417,7 @@ def build_env_config(params: Mapping[str, Any], where: str = "env"):
     for key in params:
         if key in SCENARIO_ENV_KEYS:
             raise ValueError(f"{where}.{key}: sets the scenarios of gymnasium.make only; an experiment takes its "
-                             f"days from data: (dir, sessions, prices, solar, split_seed, validation_days)")
+                             f"days from data: (dir, sessions, prices, solar, preset, split_seed, validation_days)")
         if key not in known:
             raise ValueError(f"{where}.{key}: unknown env setting (known: {', '.join(sorted(known))})")
     try:

@@ -67,11 +67,38 @@ def make_training_env(config: ExperimentConfig, scenarios) -> gym.Env | DummyVec
     return DummyVecEnv([lambda: make_env(config, scenarios) for _ in range(config.train.n_envs)])
 
 
-def build_model(config: ExperimentConfig, env: gym.Env | DummyVecEnv, tensorboard_log: str | None) -> BaseAlgorithm:
-    """A fresh model of ``config.algo`` with its hyperparameters from ``config.algos``."""
+def uncontrolled_daily_cost(config: ExperimentConfig, scenarios) -> float:
+    """Mean daily safety cost ``sum_t c_t`` (eq. 16) of uncontrolled charging on the train days of
+    ``scenarios``, at ``config``'s beta and training voltage model (cost units per day)."""
+    from evsafe.baselines import uncontrolled
+    from evsafe.evaluation import evaluate
+
+    env_cfg = env_config(config, action_mode="power", action_granularity="charger", trading="agent")
+    days = evaluate(uncontrolled(), scenarios, split="train", voltage_model=env_cfg.voltage_model, config=env_cfg).days
+    return float(days["safety_cost"].mean())
+
+
+def resolved_cost_limit(config: ExperimentConfig, scenarios) -> float:
+    """SACL's ``cost_limit`` ``d`` of ``config`` (cost units per day): the explicit number, or
+    ``cost_limit_fraction`` x :func:`uncontrolled_daily_cost`."""
+    params = config.algo_params()
+    if params.get("cost_limit_fraction") is None:
+        return float(params["cost_limit"])
+    return float(params["cost_limit_fraction"]) * uncontrolled_daily_cost(config, scenarios)
+
+
+def build_model(config: ExperimentConfig, env: gym.Env | DummyVecEnv, tensorboard_log: str | None,
+                scenarios=None) -> BaseAlgorithm:
+    """A fresh model of ``config.algo`` with its hyperparameters from ``config.algos``
+    (``scenarios``: the run's scenario set, needed for SACL's ``cost_limit_fraction``)."""
     spec, params = config.spec, config.algo_params()
-    # the keys evsafe interprets itself (net_arch, action_noise_sigma, cost_penalty_mu) never reach SB3
+    # the keys evsafe interprets itself (net_arch, action_noise_sigma, cost_penalty_mu,
+    # cost_limit_fraction) never reach SB3
     extra = {key: params.pop(key) for key in spec.extra_keys if key in params}
+    if extra.get("cost_limit_fraction") is not None:
+        if scenarios is None:
+            raise ValueError("build_model: cost_limit_fraction needs the run's scenarios to price uncontrolled charging")
+        params["cost_limit"] = resolved_cost_limit(config, scenarios)
     policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
     policy_kwargs.setdefault("net_arch", list(extra["net_arch"]))
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
@@ -287,7 +314,10 @@ def train(config: ExperimentConfig, run_dir: str | Path, progress_bar: bool = Fa
     save_config(config, run_dir / "config.yaml")
     _update_status(run_dir, algo=config.algo, seed=config.seed, target_timesteps=target,
                    completed_timesteps=0, finished=False)
-    model = build_model(config, make_training_env(config, scenarios), tensorboard_log=str(run_dir / "tb"))
+    model = build_model(config, make_training_env(config, scenarios), tensorboard_log=str(run_dir / "tb"),
+                        scenarios=scenarios)
+    if config.algo == "sacl":
+        _update_status(run_dir, cost_limit=float(model.cost_limit))
     return _learn(model, config, scenarios, run_dir, target, progress_bar, reset=True)
 
 
