@@ -93,12 +93,13 @@ class OraclePolicy:
 
     def __init__(self, voltage_limits: bool = True, voltage_model: str = "ac",
                  max_iterations: int = AC_MAX_ITERATIONS, margin_pu: float = AC_MARGIN_PU,
-                 ac_report: bool = True):
+                 refine: bool = True, ac_report: bool = True):
         check_planning_args(voltage_model, max_iterations, margin_pu, "oracle")
         self.voltage_limits = bool(voltage_limits)
         self.voltage_model = voltage_model
         self.max_iterations = int(max_iterations)
         self.margin_pu = float(margin_pu)
+        self.refine = bool(refine)
         self.ac_report = bool(ac_report)
         self.schedules: list[OracleSchedule] = []
         self._ac = ACModelCache()
@@ -109,7 +110,8 @@ class OraclePolicy:
         problem = oracle_problem_from_env(env, voltage_limits=self.voltage_limits)
         if self.voltage_limits and self.voltage_model == "ac":
             schedule = solve_oracle_day_ac(env.scenario, problem, self._ac.get(env), injections=env.bus_injections,
-                                           max_iterations=self.max_iterations, margin_pu=self.margin_pu)
+                                           max_iterations=self.max_iterations, margin_pu=self.margin_pu,
+                                           refine=self.refine)
         else:
             schedule = solve_oracle_day(env.scenario, problem)
             if self.ac_report:
@@ -130,7 +132,7 @@ class OraclePolicy:
 
 
 def oracle(voltage_limits: bool = True, voltage_model: str = "ac", max_iterations: int = AC_MAX_ITERATIONS,
-           margin_pu: float = AC_MARGIN_PU, ac_report: bool = True) -> OraclePolicy:
+           margin_pu: float = AC_MARGIN_PU, refine: bool = True, ac_report: bool = True) -> OraclePolicy:
     """The perfect-foresight optimum of each day (eq. 13 subject to eqs. 1-5, 7-8 and 10).
 
     Args:
@@ -144,6 +146,8 @@ def oracle(voltage_limits: bool = True, voltage_model: str = "ac", max_iteration
             LinDistFlow, not under AC).
         max_iterations: most LP solves of the AC iteration (>= 1; ``"ac"`` only).
         margin_pu: the AC-corrected limits are tightened by this much, p.u. (``"ac"`` only).
+        refine: after the first iterate that is safe under AC, go on iterating for a cheaper safe
+            one (``"ac"`` only; ``False`` stops at the first safe iterate).
         ac_report: with ``"lindistflow"`` or without limits, still replay each schedule under
             AC to fill its AC fields (``ac_vvn``, ``ac_vvn_idle``, ...); the schedule is unchanged.
 
@@ -151,4 +155,4 @@ def oracle(voltage_limits: bool = True, voltage_model: str = "ac", max_iteration
         ValueError: an unknown ``voltage_model`` or a bad ``max_iterations`` / ``margin_pu``.
     """
     return OraclePolicy(voltage_limits=voltage_limits, voltage_model=voltage_model, max_iterations=max_iterations,
-                        margin_pu=margin_pu, ac_report=ac_report)
+                        margin_pu=margin_pu, refine=refine, ac_report=ac_report)

@@ -179,7 +179,7 @@ def _check_offset(offset: np.ndarray | None, scenario: Scenario, pb: OracleProbl
         raise ValueError(f"voltage_offset_pu must have shape (n_steps, n_bus) = {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"voltage_offset_pu must be finite, got {arr[tuple(bad)]!r} at (step, bus) = {tuple(int(i) for i in bad)}")
+        raise ValueError(f"voltage_offset_pu must be finite, got {float(arr[tuple(bad)])!r} at (step, bus) = {tuple(int(i) for i in bad)}")
     return arr
 
 
@@ -327,6 +327,8 @@ def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, 
 AC_MARGIN_PU = 0.0
 #: Default number of LP solves of the AC iteration (the first one is the LinDistFlow plan).
 AC_MAX_ITERATIONS = 8
+#: The refining AC iteration counts a safe iterate as cheaper only below the best by this much, AUD.
+REFINE_TOL_AUD = 1e-3
 #: A schedule's AC voltage counts as "no worse than idle" within this tolerance, p.u.
 IDLE_TOL_PU = 1e-6
 
@@ -459,26 +461,34 @@ def unplanned_violations(v_pu: np.ndarray, v_plan_pu: np.ndarray, v_lower_pu: fl
 
 def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, injections: Injections | None = None,
                         max_iterations: int = AC_MAX_ITERATIONS, margin_pu: float = AC_MARGIN_PU,
-                        initial_offset_pu: np.ndarray | None = None, max_rounds: int = 10) -> OracleSchedule:
-    """The oracle day planned on AC-corrected LinDistFlow voltages, iterated until consistent with exact AC.
+                        refine: bool = True, initial_offset_pu: np.ndarray | None = None,
+                        max_rounds: int = 10) -> OracleSchedule:
+    """The oracle day planned on AC-corrected LinDistFlow voltages, iterated against exact AC.
 
     Iteration ``k = 1, 2, ...`` (at most ``max_iterations`` LP solves):
 
     1. solve the LP (:func:`solve_oracle_day`) with the limits of eq. (10) on ``v_lin + offset``,
        tightened by ``margin_pu`` on both sides (``offset`` = 0 at ``k = 1``, i.e. the paper's
        LinDistFlow plan, or ``initial_offset_pu``);
-    2. replay the schedule under exact AC (``ac_model`` with the env's injection model);
-    3. stop when the replay has no *unplanned* violation (:func:`unplanned_violations`: every
-       AC-violating bus-step is one the LP planned as a violation through its penalised slack,
-       i.e. one the least-violating schedule cannot avoid); stop also when the iterate is not
-       better than the best so far (fewer unplanned bus-steps, then less unplanned VVA), or when
-       the offset no longer changes (a fixed point); else set ``offset = v_ac - v_lin`` of this
-       schedule and repeat.
+    2. replay the schedule under exact AC (``ac_model`` with the env's injection model). The
+       iterate is *safe* when the replay has no unplanned violation (:func:`unplanned_violations`):
+       every AC-violating bus-step is one the LP planned as a violation through its penalised
+       slack, i.e. one that its least-violating schedule cannot avoid;
+    3. set ``offset = v_ac - v_lin`` of this schedule (the AC voltages minus the LinDistFlow
+       voltages of the same injections) and solve again.
 
-    At an offset equal to ``v_ac - v_lin`` of the schedule the LP's voltages are the AC voltages,
-    so the stopping point is the LP of eq. (13) (with its slack penalty) solved on AC voltages,
-    linearised at its own solution. The best iterate is returned with its AC fields filled
-    (``ac_vvn``, ``ac_vvn_idle``, ``ac_vvn_excess`` against the idle day, :func:`excess_violations`),
+    Stopping rule: at the first safe iterate when ``refine`` is ``False``. With ``refine``
+    (default) the iteration goes on, because the first safe iterate plans with the losses of the
+    previous, heavier schedule and so keeps a few 1e-4 p.u. of unused headroom; it keeps the
+    cheapest safe iterate. Either way it stops when two solves in a row did not improve on the
+    best iterate (a safe one beats an unsafe one; unsafe ones rank by fewer unplanned bus-steps,
+    then less unplanned VVA; safe ones by an objective lower by more than 1e-3 AUD), at a fixed
+    point (the offset no longer changes), or after ``max_iterations`` solves.
+
+    At an offset equal to ``v_ac - v_lin`` of its own schedule the LP's voltages are the AC
+    voltages: a fixed point is the LP of eq. (13) with its slack penalty solved on AC voltages
+    (linearised there). The best iterate is returned with its AC fields filled (``ac_vvn``,
+    ``ac_vvn_idle``, ``ac_vvn_excess`` against the idle day, :func:`excess_violations`),
     ``iterations`` = the LP solves made and ``iteration_log`` one row per solve.
 
     Args:
@@ -489,6 +499,7 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
         max_iterations: most LP solves (>= 1).
         margin_pu: the LP keeps ``v_lin + offset`` within ``[V_lower + margin, V_upper - margin]``
             where it can, p.u. (>= 0; at least ``problem.limit_margin_pu`` is kept).
+        refine: go on after the first safe iterate for a cheaper safe one (see above).
         initial_offset_pu: offset of the first solve, p.u., ``(n_steps, n_bus)`` (default zeros).
         max_rounds: exclusivity rounds per LP solve (:func:`solve_oracle_day`).
 
@@ -515,8 +526,9 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
     idle_vvn = _vvn(v_idle, lo, hi)
     offset = _check_offset(initial_offset_pu, scenario, problem)
     best: OracleSchedule | None = None
-    best_key: tuple[int, float] | None = None
+    best_key: tuple[int, float, float] | None = None
     log: list[tuple[int, int, int, float]] = []
+    stalled = 0
     for k in range(1, int(max_iterations) + 1):
         sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset)
         try:
@@ -527,14 +539,18 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
         n_unplanned = int(np.count_nonzero(unplanned))
         n_excess = int(np.count_nonzero(excess_violations(v_ac, v_idle, lo, hi)))
         log.append((n_unplanned, n_excess, _vvn(v_ac, lo, hi), sched.objective_aud))
-        key = (n_unplanned, _vva(np.where(unplanned, v_ac, 0.5 * (lo + hi)), lo, hi))
-        improved = best_key is None or key < best_key
-        if improved:
-            best, best_key = sched._replace(
+        # rank: safe before unsafe; unsafe by unplanned count then unplanned VVA; safe by objective
+        key = (n_unplanned, _vva(np.where(unplanned, v_ac, 0.5 * (lo + hi)), lo, hi),
+               sched.objective_aud if n_unplanned == 0 else 0.0)
+        if best_key is None or key[:2] < best_key[:2] or (
+                key[:2] == best_key[:2] and key[2] < best_key[2] - REFINE_TOL_AUD):
+            best, best_key, stalled = sched._replace(
                 voltage_model="ac", ac_vvn=_vvn(v_ac, lo, hi), ac_vva_pu=_vva(v_ac, lo, hi), ac_vvn_idle=idle_vvn,
                 ac_vvn_excess=n_excess, ac_vvn_unplanned=n_unplanned, v_ac_pu=v_ac,
-            ), key
-        if n_unplanned == 0 or not improved:
+            ), key, 0
+        else:
+            stalled += 1
+        if (n_unplanned == 0 and not refine) or stalled >= 2:
             break
         new_offset = v_ac - sched.v_lindistflow_pu
         if offset is not None and np.max(np.abs(new_offset - offset)) <= 1e-12:
@@ -596,7 +612,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     )
 
 
-__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "IDLE_TOL_PU", "Injections", "OracleError",
+__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "IDLE_TOL_PU", "REFINE_TOL_AUD", "Injections", "OracleError",
                           "OracleProblem", "OracleSchedule", "excess_violations", "idle_voltages",
                           "oracle_problem_from_env", "problem_injections", "replay_voltages", "solve_oracle_day",
                           "solve_oracle_day_ac", "station_net_kw", "unplanned_violations", "with_ac_report"]
