@@ -20,6 +20,8 @@ from evsafe.data import (
     resample_power_kw,
     resample_price,
 )
+from evsafe.data.presets import DEFAULT_PRESET, PRESETS
+from evsafe.data.session_model import RawSessions, residential_sessions
 from evsafe.grid import PAPER_STATIONS, StationSpec
 
 # ----------------------------------------------------------------------------- resampling
@@ -110,7 +112,7 @@ def test_generated_sessions_match_fitted_parameters():
 
 
 def test_default_scenario_session_counts_match_model():
-    ss = ScenarioSet.default(seed=5, n_days=200)
+    ss = ScenarioSet.default(seed=5, n_days=200, preset="paper")  # 20 workplace chargers
     model = SessionModel.default()
     days = ss.train + ss.test
     total = np.array([len(d.sessions) + len(d.turned_away) for d in days])
@@ -166,11 +168,49 @@ def test_default_builds_without_network_or_files(monkeypatch):
     monkeypatch.setattr(socket, "socket", no_network)
     ss = ScenarioSet.default(seed=0)
     assert len(ss.train) == 60 and len(ss.test) == 15 and ss.dt_h == 0.25
-    assert ss.stations == PAPER_STATIONS
+    assert ss.stations == PRESETS["stressed"].stations and "preset 'stressed'" in ss.source
     for s in ss.train[:5]:
         assert s.n_steps == 96 and s.n_stations == 4
         assert s.base_load_multiplier.max() == pytest.approx(DEFAULT_PEAK_LOAD_MULTIPLIER)
-        assert np.all(s.sessions.charger >= 0) and np.all(s.sessions.charger < 5)
+        assert np.all(s.sessions.charger >= 0) and np.all(s.sessions.charger < 40)
+    paper = ScenarioSet.default(seed=0, preset="paper")
+    assert paper.stations == PAPER_STATIONS
+    assert all(np.all(s.sessions.charger < 5) for s in paper.train[:5])
+
+
+def test_presets_are_the_documented_layouts():
+    paper, stressed = PRESETS["paper"], PRESETS["stressed"]
+    # the paper's section V: buses 8, 12, 22, 30; 5 x 22 kW V2G chargers and 13 kWp PV each; workplace
+    assert [s.bus for s in paper.stations] == [8, 12, 22, 30]
+    assert all((s.n_chargers, s.charge_kw, s.discharge_kw, s.pv_kwp, s.session_profile) == (5, 22.0, 22.0, 13.0, "workplace")
+               for s in paper.stations)
+    assert [(s.bus, s.session_profile) for s in stressed.stations] == [
+        (16, "workplace"), (17, "residential"), (31, "workplace"), (32, "residential")]
+    assert all((s.n_chargers, s.charge_kw, s.pv_kwp) == (40, 22.0, 104.0) for s in stressed.stations)
+    assert DEFAULT_PRESET == "stressed" and paper.peak_load_multiplier == stressed.peak_load_multiplier == 0.59
+    with pytest.raises(ValueError, match="preset must be one of"):
+        ScenarioSet.default(preset="nope")
+    # an explicit layout replaces the preset's
+    own = (StationSpec(bus=5, n_chargers=2),)
+    assert ScenarioSet.default(seed=0, n_days=4, stations=own).stations == own
+
+
+def test_residential_sessions_are_the_workplace_drivers_at_home():
+    work = RawSessions(arrival_h=np.array([8.0, 9.5, 14.0, 20.0]), stay_h=np.array([9.0, 4.0, 9.6, 1.0]),
+                       demand_kwh=np.array([10.0, 5.0, 7.0, 3.0]))
+    home = residential_sessions(work, commute_h=0.5)
+    # home at 17.5 h and 14.0 h, plugged in until midnight; 14.0 + 9.6 + 0.5 = 24.1 h is past midnight: dropped
+    np.testing.assert_allclose(home.arrival_h, [17.5, 14.0, 21.5])
+    np.testing.assert_allclose(home.stay_h, [6.5, 10.0, 2.5])
+    np.testing.assert_allclose(home.demand_kwh, [10.0, 5.0, 3.0])
+    with pytest.raises(ValueError, match="commute_h"):
+        residential_sessions(work, commute_h=-1.0)
+    # in the default scenarios the residential stations' EVs all stay until the end of the day
+    ss = ScenarioSet.default(seed=0, n_days=6)
+    for day in ss.train:
+        res = np.isin(day.sessions.station, [1, 3])
+        assert res.any() and np.all(day.sessions.departure_step[res] == day.n_steps)
+        assert np.median(day.sessions.arrival_step[~res]) < np.median(day.sessions.arrival_step[res])
 
 
 def test_split_reproducible_and_disjoint():
@@ -200,7 +240,7 @@ def test_from_files_real_samples(shared_data):
         sessions=shared_data / "acn/caltech_acndata_sessions_2020.json",
         prices=shared_data / "aemo/PRICE_AND_DEMAND_202401_VIC1.csv",
         solar=shared_data / "elia/ods032_Antwerp_2025-08-31_2025-12-31.csv",
-        seed=1, start="2020-01-01", end="2020-02-29",
+        seed=1, start="2020-01-01", end="2020-02-29", preset="paper",
     )
     days = ss.train + ss.test
     assert len(days) == 60 and len(ss.test) == 12

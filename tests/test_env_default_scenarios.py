@@ -35,7 +35,7 @@ def _policy_day_vvn(env, split, day, charger_action):
 def test_env_defaults_to_scenarioset_default():
     env = gym.make("evsafe/EVChargingGrid-v0", scenario_seed=0)
     base = env.unwrapped
-    assert base.scenarios.source.startswith("embedded default, seed 0")
+    assert base.scenarios.source.startswith("embedded default, preset 'stressed', seed 0")
     assert base.stations == base.scenarios.stations
     obs, info = env.reset(seed=0)
     assert info["split"] == "train" and info["day"].startswith("default-")
@@ -43,9 +43,8 @@ def test_env_defaults_to_scenarioset_default():
 
 
 def test_uncontrolled_charging_violates_idle_does_not_under_default_model(scenarios):
-    """Default model (lindistflow), every default test day: all connected EVs at full power
-    cause violations (measured: 9 bus-steps over the 15 days), all chargers idle cause none,
-    as calibrated (docs/calibration.md: no violation without EVs under LinDistFlow)."""
+    """The env's default model (lindistflow), every default test day: all connected EVs at full
+    power cause violations, all chargers idle cause none (docs/calibration.md)."""
     env = EVChargingGridEnv(scenarios=scenarios)
     assert env.voltage_model.name == "lindistflow"
     full = [_policy_day_vvn(env, "test", d, 1.0)[0] for d in range(len(scenarios.test))]
@@ -55,9 +54,10 @@ def test_uncontrolled_charging_violates_idle_does_not_under_default_model(scenar
 
 
 def test_uncontrolled_vs_idle_under_ac_and_base_case(scenarios):
-    """Exact AC on every default test day: uncontrolled charging never has fewer violations
-    than idle and has more in total; idle never has more than the base load alone (no EV, no
-    PV) computed directly with LightSimAC."""
+    """Exact AC on every default (stressed) test day: uncontrolled charging never has fewer
+    violations than idle; idle never has more than the base load alone (no EV, no PV) computed
+    directly with LightSimAC; and the preset's calibration targets hold (docs/calibration.md):
+    idle at most 0.5 violating bus-steps per day, uncontrolled charging at least 20."""
     env = EVChargingGridEnv(scenarios=scenarios, voltage_model="ac")
     network = RadialNetwork.from_pandapower(case33bw())
     base_model = LightSimAC(network)
@@ -74,7 +74,9 @@ def test_uncontrolled_vs_idle_under_ac_and_base_case(scenarios):
         assert vvn_idle <= n_base  # PV only lifts voltages
         assert vvn_full >= vvn_idle
         assert unmet_full <= unmet_idle
-    assert sum(full) > sum(idle) > 0
+    n_days = len(scenarios.test)
+    assert sum(idle) <= 0.5 * n_days
+    assert sum(full) >= 20 * n_days
 
 
 def test_lindistflow_counts_fewer_violations_than_ac(scenarios):
@@ -116,4 +118,4 @@ def test_config_stations_must_match_the_scenario_set(scenarios):
     with pytest.raises(ValueError, match="differ from the scenario set"):
         EVChargingGridEnv(scenarios=scenarios, stations=moved)
     env = EVChargingGridEnv(scenarios=scenarios, stations=tuple(scenarios.stations))
-    assert env.n_chargers == 20 and env.n_stations == 4
+    assert env.n_chargers == 160 and env.n_stations == 4

@@ -15,11 +15,14 @@ AEMO-fitted prices; docs/calibration.md measures them under exact AC
     The same network with the stations where a feeder is weakest: at the far ends of its two
     long branches (buses 16 and 17 of the main feeder, 31 and 32 of the lateral from bus 5), a
     workplace car park (buses 16, 31) next to a residential block (buses 17, 32) at each end,
-    30 x 22 kW V2G chargers and 78 kWp PV per station (the paper's 13 kWp per 5 chargers).
+    40 x 22 kW V2G chargers and 104 kWp PV per station (the paper's 13 kWp per 5 chargers).
     The residential stations see the workplace drivers plugging in at home after work
-    (:func:`evsafe.data.session_model.residential_sessions`), in the evening peak. The 120
-    chargers (2.64 MW) are about 3 to 6 % of the households of a 3.7 MW feeder (at 2 to 4 kW
-    after-diversity peak demand per household), a moderate EV share.
+    (:func:`evsafe.data.session_model.residential_sessions`), in the evening peak. The 160
+    chargers (one EV each) are about 5 to 10 % of the households of a 3.7 MW feeder (at 2 to
+    4 kW after-diversity peak demand per household), a higher but realistic EV share. 40
+    chargers per station is the smallest multiple of 10 for which uncontrolled charging
+    averages at least 20 AC-violating bus-steps per train day (measured: 30 chargers 21.3 on
+    the train days, 14.5 on the test days; 40 chargers 32.0 and 27.5; docs/calibration.md).
 
 Both presets use the base-load peak multiplier
 :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER` (0.59, daily
@@ -55,7 +58,7 @@ class ScenarioPreset:
 
 def _stressed_stations() -> tuple[StationSpec, ...]:
     def station(bus: int, profile: str) -> StationSpec:
-        return StationSpec(bus=bus, n_chargers=30, charge_kw=22.0, discharge_kw=22.0, pv_kwp=78.0,
+        return StationSpec(bus=bus, n_chargers=40, charge_kw=22.0, discharge_kw=22.0, pv_kwp=104.0,
                            session_profile=profile)
 
     return (station(16, "workplace"), station(17, "residential"), station(31, "workplace"),
@@ -71,7 +74,7 @@ PRESETS: dict[str, ScenarioPreset] = {
     "stressed": ScenarioPreset(
         "stressed", _stressed_stations(), DEFAULT_PEAK_LOAD_MULTIPLIER,
         "stations at the weak feeder ends: workplace at buses 16, 31 and residential at 17, 32, "
-        "30 x 22 kW V2G chargers, 78 kWp PV each",
+        "40 x 22 kW V2G chargers, 104 kWp PV each",
     ),
 }
 #: Names :func:`get_preset` accepts.
