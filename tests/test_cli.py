@@ -59,9 +59,9 @@ def test_train_writes_model_tensorboard_and_config_then_evaluate(algo, tmp_path,
     assert main(["evaluate", str(run)]) == 0
     captured = capsys.readouterr()
     assert f"| {algo} |" in captured.out
-    assert "test days (lindistflow)" in captured.err and "15/15" in captured.err  # the progress bar
+    assert "test days (ac)" in captured.err and "15/15" in captured.err  # the progress bar (AC judges)
     assert "15/15" not in captured.out
-    days = pd.read_csv(run / "evaluation" / "lindistflow" / "days.csv")
+    days = pd.read_csv(run / "evaluation" / "ac" / "days.csv")
     assert len(days) == 15  # every test day of the default scenarios
 
 

@@ -56,15 +56,23 @@ def test_policy_kinds_agree(scenarios):
         evaluate(schedule[:, :10, :][None], scenarios, days=[0])
 
 
-def test_reevaluation_under_ac_reports_the_gap(scenarios):
-    lin = evaluate(uncontrolled(), scenarios, days=[0], record_steps=True)
-    ac = evaluate(uncontrolled(), scenarios, days=[0], voltage_model="ac", record_steps=True)
-    assert lin.voltage_model == "lindistflow" and ac.voltage_model == "ac"
+def test_ac_judges_by_default_with_lindistflow_beside(scenarios):
+    ac = evaluate(uncontrolled(), scenarios, days=[0, 1], record_steps=True)
+    lin = evaluate(uncontrolled(), scenarios, days=[0, 1], voltage_model="lindistflow", record_steps=True)
+    assert ac.voltage_model == "ac" and lin.voltage_model == "lindistflow"
     # same schedule, same money; only the voltages (and so VVN / VVA) differ
     assert ac.totals["cost_aud"] == pytest.approx(lin.totals["cost_aud"], rel=1e-12)
     gap = np.abs(ac.voltages - lin.voltages).max()
-    assert 0 < gap < 0.02
+    assert 0 < gap < 0.05
     assert set(DAY_METRICS) <= set(ac.days.columns)
+    # the LinDistFlow columns of the AC evaluation are the LinDistFlow evaluation's own VVN / VVA
+    np.testing.assert_array_equal(ac.days["vvn_lindistflow"], lin.days["vvn"])
+    np.testing.assert_allclose(ac.days["vva_lindistflow"], lin.days["vva_pu"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(lin.days["vvn_lindistflow"], lin.days["vvn"])
+    # and they recount eq. (14) on the recorded LinDistFlow voltages
+    assert lin.days["vvn"].sum() == int(np.sum((lin.voltages < 0.95) | (lin.voltages > 1.05)))
+    # LinDistFlow neglects losses: it never counts more violations than AC here
+    assert ac.days["vvn"].sum() >= ac.days["vvn_lindistflow"].sum() > 0
 
 
 def test_write_tables(tmp_path, scenarios):
@@ -81,4 +89,4 @@ def test_progress_bar_only_when_asked(scenarios, capfd):
     assert capfd.readouterr() == ("", "")  # the Python API prints nothing by default
     evaluate(uncontrolled(), scenarios, days=[0, 1], progress=True)
     out, err = capfd.readouterr()
-    assert out == "" and "test days (lindistflow)" in err and "2/2" in err
+    assert out == "" and "test days (ac)" in err and "2/2" in err
