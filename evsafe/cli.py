@@ -1,12 +1,16 @@
 """The ``evsafe`` command line.
 
-    evsafe train --algo sacl|sac|ddpg [--config FILE] [--seed N] [--timesteps N | --episodes N]
+    evsafe train --algo sacl|sac|ddpg [--config FILE] [--seed N] [--timesteps N | --episodes N] [--preset P]
                  [--beta B] [--voltage-model lindistflow|ac] [--data-dir DIR] [--out DIR] [--resume RUN_DIR]
     evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--out DIR] [--no-progress]
-    evsafe baseline uncontrolled|rule_based|oracle [--config FILE] [--data-dir DIR] [--out DIR] [--no-progress]
-    evsafe reproduce [--quick] [--seeds N] [--workers N] [--backend local|ray] [--out DIR]
+    evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P]
+                    [--voltage-model ...] [--data-dir DIR] [--out DIR] [--no-progress]
+    evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed] [--workers N] [--backend local|ray] [--out DIR]
     evsafe tune --algo sacl|sac|ddpg [--trials N] [--budget DAYS] [--seed N] [--config FILE] [--out DIR]
 
+``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
+``evaluate`` / ``baseline`` changes it) with LinDistFlow's VVN / VVA beside. ``--preset`` picks the
+scenario preset (``stressed``, the default, or ``paper``; evsafe.data.presets).
 ``train``, ``evaluate``, ``baseline`` and ``reproduce`` show a progress bar on stderr (``--no-progress`` hides
 it); the tables go to stdout.
 
@@ -22,6 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from evsafe.data.presets import PRESET_NAMES
+from evsafe.evaluation import BASELINE_POLICIES
 from evsafe.grid.voltage import TRAINING_VOLTAGE_MODELS, VOLTAGE_MODELS
 from evsafe.training.config import ALGOS, ExperimentConfig, load_config, with_overrides
 
@@ -58,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar over the test days")
 
     p = sub.add_parser("baseline", help="evaluate a reference policy on the test days")
-    p.add_argument("policy", choices=("uncontrolled", "rule_based", "oracle"))
+    p.add_argument("policy", choices=BASELINE_POLICIES)
     _add_common(p)
     p.add_argument("--voltage-model", choices=VOLTAGE_MODELS, default="ac",
                    help="voltage model that judges safety (default: ac; LinDistFlow columns are reported beside)")
@@ -161,7 +166,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     workers = {} if args.workers is None else {"workers": args.workers}
     options = ReproduceOptions(
         quick=args.quick, seeds=args.seeds, backend=args.backend, address=args.address,
-        episodes=args.episodes, beta_sweep=not args.no_beta_sweep, data_dir=args.data_dir,
+        episodes=args.episodes, beta_sweep=not args.no_beta_sweep, data_dir=args.data_dir, preset=args.preset,
         progress=not args.no_progress, **workers,
     )
     table = reproduce(options, out_dir=Path(args.out), base_config=base)

@@ -311,14 +311,22 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     return result, out
 
 
+#: Names :func:`baseline_policy` accepts (``oracle``: AC-safe; ``oracle_lindistflow``: the
+#: paper's LinDistFlow-safe LP; ``oracle_unconstrained``: no voltage limits, the cost floor).
+BASELINE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based", "mpc", "oracle", "oracle_lindistflow",
+                                      "oracle_unconstrained")
+
+
 def baseline_policy(name: str):
-    """The reference policy called ``name``: uncontrolled, rule_based, oracle, oracle_unconstrained."""
+    """The reference policy called ``name`` (one of :data:`BASELINE_POLICIES`)."""
     from evsafe import baselines
 
     factories = {
         "uncontrolled": baselines.uncontrolled,
         "rule_based": baselines.rule_based,
+        "mpc": baselines.mpc,
         "oracle": baselines.oracle,
+        "oracle_lindistflow": lambda: baselines.oracle(voltage_model="lindistflow"),
         "oracle_unconstrained": lambda: baselines.oracle(voltage_limits=False),
     }
     if name not in factories:

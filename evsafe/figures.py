@@ -10,7 +10,8 @@
   ``learning_curve.csv``), with the reference policies (rule_based, oracle, ...) as lines.
 * ``fig4_vva_histogram.png`` (paper Fig. 4): histogram of the voltage-violation amounts
   (``max(0, v - V_upper) + max(0, V_lower - v)`` of each violating bus-step, p.u.) on the
-  test days for SACL trained with beta in {0, 0.5, 1}.
+  test days for SACL trained with beta in {0, 0.5, 1}; ``fig4_beta_sweep.png``: SACL's test-day
+  VVN and VVA (exact AC) against beta, with the final Lagrange multiplier of each beta.
 
 Every figure reads only files of the results folder (``runs.csv``, whose ``run_dir`` column is
 relative to that folder, each run's ``episodes.csv`` and ``evaluation/steps.csv`` /
@@ -123,6 +124,29 @@ def plot_vva_histogram(amounts: dict[float, np.ndarray], path: Path) -> Path:
     return path
 
 
+def plot_beta_sweep(runs: pd.DataFrame, path: Path) -> Path:
+    """Fig. 4, second view: SACL's test-day VVN and VVA (exact AC, totals over the test days)
+    against beta, mean over the runs at each beta, with the final multiplier lambda annotated."""
+    sacl = runs[(runs["status"] == "ok") & (runs["algo"] == "sacl")]
+    by_beta = sacl.groupby("beta").agg(vvn=("vvn", "mean"), vva=("vva_pu", "mean"), n=("vvn", "size"),
+                                       lam=("final_lambda", "mean") if "final_lambda" in sacl else ("vvn", "size"))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.6))
+    a1.plot(by_beta.index, by_beta["vvn"], "o-")
+    a2.plot(by_beta.index, by_beta["vva"], "o-", color="C1")
+    if "final_lambda" in sacl:
+        for b, row in by_beta.iterrows():
+            a1.annotate(f"lambda {row['lam']:.2g}", (b, row["vvn"]), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    a1.set_xlabel("beta")
+    a1.set_ylabel("VVN, test days (bus-steps, AC)")
+    a2.set_xlabel("beta")
+    a2.set_ylabel("VVA, test days (p.u., AC)")
+    fig.suptitle("SACL against the VVN / VVA weight beta of eq. (16)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def learning_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str, pd.DataFrame]:
     """Per algorithm: the ``learning_curve.csv`` rows of its finished runs at ``beta``, stacked,
     with a ``seed`` column (runs without the file, e.g. ``eval_every_episodes: 0``, are left out)."""
@@ -203,8 +227,11 @@ def make_figures(out_dir: str | Path, runs: pd.DataFrame, config,
     if amounts:
         plot_vva_histogram(amounts, out / "fig4_vva_histogram.png")
         report["fig4_vva_histogram.png"] = "written"
+        plot_beta_sweep(ok, out / "fig4_beta_sweep.png")
+        report["fig4_beta_sweep.png"] = "written"
     else:
         report["fig4_vva_histogram.png"] = "no SACL run finished"
+        report["fig4_beta_sweep.png"] = "no SACL run finished"
     return report
 
 

@@ -9,12 +9,15 @@ kept in the results with ``status="failed"`` and the error, never silently dropp
 
 Outputs in ``out_dir``::
 
-    table1.csv / table1.md       one row per policy (sacl, sac, ddpg, uncontrolled, rule_based, oracle)
+    table1.csv / table1.md       one row per policy (sacl, sac, ddpg, uncontrolled, rule_based, mpc, oracle,
+                                 oracle_unconstrained); VVN / VVA judged under exact AC, LinDistFlow's beside
     runs.csv                     one row per training run (algo, seed, beta, run_dir relative to
-                                 out_dir, test-day metrics, status, error)
+                                 out_dir, test-day metrics, status, error; for sacl the resolved
+                                 cost_limit and the final_lambda)
     runs/<algo>_seed<k>_beta<b>/ each run's folder (model, TensorBoard logs, episodes.csv, evaluation)
     baselines/<policy>/          the reference policies' evaluation tables
-    fig2_reward_convergence.png, fig3_station_power.png, fig4_vva_histogram.png, fig5_learning_curves.png
+    fig2_reward_convergence.png, fig3_station_power.png, fig4_vva_histogram.png, fig4_beta_sweep.png,
+    fig5_learning_curves.png
 """
 
 from __future__ import annotations
@@ -31,9 +34,13 @@ import pandas as pd
 
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, with_overrides
 
-#: Metric columns of Table I (per policy: the total over the test days).
-TABLE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu")
-POLICY_ORDER: tuple[str, ...] = ("sacl", "sac", "ddpg", "uncontrolled", "rule_based", "oracle")
+#: Metric columns of Table I (per policy: the total over the test days): VVN / VVA under exact AC
+#: (the judge), the same under LinDistFlow beside them.
+TABLE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "vvn_lindistflow", "vva_lindistflow")
+#: The reference policies of Table I, in row order (``oracle``: AC-safe; ``oracle_unconstrained``:
+#: without voltage limits, the cost floor).
+REFERENCE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based", "mpc", "oracle", "oracle_unconstrained")
+POLICY_ORDER: tuple[str, ...] = (*ALGOS, *REFERENCE_POLICIES)
 BETA_SWEEP: tuple[float, ...] = (0.0, 0.5, 1.0)
 
 #: ``--quick``: what changes from the built-in full configuration (experiments/table1.yaml)
@@ -44,7 +51,7 @@ QUICK_OVERRIDES: dict[str, Any] = {
     "algos": {algo: {"learning_starts": 192} for algo in ALGOS},
 }
 QUICK_SEEDS = 1
-FULL_SEEDS = 3
+FULL_SEEDS = 5
 
 
 def available_cores() -> int:
@@ -69,6 +76,7 @@ class ReproduceOptions:
         episodes: override of the training episodes of every run.
         beta_sweep: also train SACL at beta in {0, 0.5, 1} for Fig. 4.
         data_dir: real-data folder (``None``: embedded default scenarios).
+        preset: scenario preset (``None``: the config's, by default ``"stressed"``).
         progress: show a bar of finished training runs on stderr (local backend).
     """
 
@@ -80,6 +88,7 @@ class ReproduceOptions:
     episodes: int | None = None
     beta_sweep: bool = True
     data_dir: str | None = None
+    preset: str | None = None
     progress: bool = False
 
 
@@ -133,8 +142,16 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     run_dir = train_or_resume(config, spec.run_dir)  # an interrupted sweep picks up where each run stopped
     result, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation", record_steps=True)
     totals = result.totals
-    return {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "run_dir": spec.run_dir,
-            "status": "ok", "error": "", **{k: float(v) for k, v in totals.items()}}
+    row = {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "run_dir": spec.run_dir,
+           "status": "ok", "error": "", **{k: float(v) for k, v in totals.items()}}
+    if spec.algo == "sacl":  # the resolved budget d (cost per day) and the final multiplier
+        import json
+
+        from evsafe.training.builders import load_model
+
+        row["cost_limit"] = float(json.loads((run_dir / "run.json").read_text()).get("cost_limit", float("nan")))
+        row["final_lambda"] = float(load_model(run_dir).lagrange_multiplier)
+    return row
 
 
 def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
@@ -165,7 +182,8 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     base = base_config or ExperimentConfig()
     if options.quick:
         base = quick_config(base)
-    base = with_overrides(base, episodes=options.episodes, data_dir=options.data_dir, source="reproduce options")
+    base = with_overrides(base, episodes=options.episodes, data_dir=options.data_dir, preset=options.preset,
+                          source="reproduce options")
     n_seeds = options.seeds if options.seeds is not None else _template_seeds(options.quick)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {n_seeds}")
@@ -179,11 +197,11 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     from evsafe.evaluation import evaluate_baseline
 
     baselines = {}
-    for name in ("uncontrolled", "rule_based", "oracle"):
-        baselines[name] = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / name).totals
-    floor = evaluate_baseline("oracle_unconstrained", base, out_dir=out_dir / "baselines" / "oracle_unconstrained")
+    for name in REFERENCE_POLICIES:
+        baselines[name] = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / name,
+                                            progress=options.progress).totals
     base_beta = float(base.env.beta)
-    table = table1(runs, baselines, base_beta, floor_cost=float(floor.totals["cost_aud"]))
+    table = table1(runs, baselines, base_beta)
     table.to_csv(out_dir / "table1.csv", index=False, float_format="%.6g")
     markdown = table1_markdown(table)
     (out_dir / "table1.md").write_text(markdown + "\n")
@@ -201,14 +219,17 @@ def _template_seeds(quick: bool) -> int:
     return QUICK_SEEDS if quick else FULL_SEEDS
 
 
-def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float, floor_cost: float) -> pd.DataFrame:
+def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float) -> pd.DataFrame:
     """One row per policy: metrics (mean over seeds of test-day totals), their std, seeds, oracle gaps.
 
-    ``oracle_gap`` = policy cost - oracle cost (AUD, the oracle keeps the LinDistFlow voltage
-    limits); ``floor_gap`` = policy cost - cost of the oracle without voltage limits (AUD).
-    Failed runs are counted in ``failed`` and left out of the means.
+    ``baselines``: totals of the reference policies by name; must hold ``oracle`` and
+    ``oracle_unconstrained``; rows follow :data:`REFERENCE_POLICIES` for those present.
+    ``oracle_gap`` = policy cost - oracle cost (AUD, the AC-safe oracle); ``floor_gap`` = policy
+    cost - cost of the oracle without voltage limits (AUD). Failed runs are counted in
+    ``failed`` and left out of the means.
     """
     oracle_cost = float(baselines["oracle"]["cost_aud"])
+    floor_cost = float(baselines["oracle_unconstrained"]["cost_aud"])
     rows = []
     for algo in ALGOS:
         mine = runs[(runs["algo"] == algo) & np.isclose(runs["beta"], beta)] if len(runs) else runs
@@ -221,7 +242,7 @@ def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float, flo
         row["seeds"] = int(len(ok))
         row["failed"] = int(len(mine) - len(ok))
         rows.append(row)
-    for name in ("uncontrolled", "rule_based", "oracle"):
+    for name in (n for n in REFERENCE_POLICIES if n in baselines):
         row = {"policy": name}
         for m in TABLE_METRICS:
             row[m] = float(baselines[name][m])
@@ -239,12 +260,13 @@ def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float, flo
 def table1_markdown(table: pd.DataFrame) -> str:
     """Table I layout: Cost ($), UD (kWh), VVN, VVA (p.u.) as mean ± std, and the gap to the oracle."""
     lines = [
-        "| Policy | Cost (AUD) | UD (kWh) | VVN | VVA (p.u.) | Gap to oracle (AUD) | Gap to floor (AUD) | Seeds |",
-        "|---|---|---|---|---|---|---|---|",
+        "| Policy | Cost (AUD) | UD (kWh) | VVN (AC) | VVA (AC, p.u.) | VVN (LinDistFlow) | VVA (LinDistFlow, p.u.) "
+        "| Gap to oracle (AUD) | Gap to floor (AUD) | Seeds |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for _, r in table.iterrows():
         cells = []
-        for m, fmt in zip(TABLE_METRICS, ("{:.1f}", "{:.1f}", "{:.0f}", "{:.3f}"), strict=True):
+        for m, fmt in zip(TABLE_METRICS, ("{:.1f}", "{:.1f}", "{:.0f}", "{:.3f}", "{:.0f}", "{:.3f}"), strict=True):
             cell = fmt.format(r[m])
             if r["seeds"] > 1:
                 cell += " ± " + fmt.format(r[f"{m}_std"])
