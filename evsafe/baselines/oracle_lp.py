@@ -136,14 +136,27 @@ class OracleError(RuntimeError):
     """The LP could not be solved (solver failure or an infeasible day without slack)."""
 
 
+#: Where :func:`solve_oracle_day` enforces exclusivity (eqs. 1-3: no EV charges and discharges at
+#: once). ``"all"`` (the oracle's): at every step, binaries added round by round for the
+#: (step, charger) pairs where the relaxation does both. ``"first_step"`` (the MPC's): only at
+#: step 0, the one step an MPC applies; later steps keep the relaxation (they may plan to burn a
+#: forecast PV surplus at a negative price, a slightly optimistic future), which avoids the
+#: whack-a-mole of binaries over many interchangeable EVs on long negative-price spells of a
+#: forecast (measured: 10+ rounds and MILPs of up to 30 s on a default day).
+EXCLUSIVITY_RULES: tuple[str, ...] = ("all", "first_step")
+
+
 def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int = 10,
-                     voltage_offset_pu: np.ndarray | None = None) -> OracleSchedule:
+                     voltage_offset_pu: np.ndarray | None = None, exclusivity: str = "all") -> OracleSchedule:
     """Solve one day (see the module docstring).
 
     Args:
         scenario: the day (perfect foresight: every price, PV, base load and EV of it).
         problem: network, limits and cost coefficients.
         max_rounds: rounds of exclusivity binaries before giving up.
+        exclusivity: at which steps a schedule may not charge and discharge one EV at once,
+            see :data:`EXCLUSIVITY_RULES` (``"first_step"``: the later steps of ``p_kw`` are the
+            net power ``p^ch - p^dis`` of the relaxation).
         voltage_offset_pu: per-step, per-bus correction added to the LinDistFlow voltages in the
             limits of eq. (10): the LP constrains ``v_lin[t, b] + offset[t, b]``, p.u., shape
             ``(n_steps, n_bus)``. ``None`` (default) is zero everywhere: the paper's LinDistFlow
@@ -155,12 +168,17 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
 
     Raises:
         OracleError: solver failure, or exclusivity not reached in ``max_rounds``.
-        ValueError: ``voltage_offset_pu`` has the wrong shape or non-finite entries.
+        ValueError: ``voltage_offset_pu`` has the wrong shape or non-finite entries, or an
+            unknown ``exclusivity``.
     """
+    if exclusivity not in EXCLUSIVITY_RULES:
+        raise ValueError(f"solve_oracle_day: exclusivity must be one of {EXCLUSIVITY_RULES}, got {exclusivity!r}")
     offset = _check_offset(voltage_offset_pu, scenario, problem)
     exclusive: np.ndarray | None = None
     for _ in range(max_rounds):
-        result, both = _solve(scenario, problem, exclusive, offset)
+        result, both, pair_step = _solve(scenario, problem, exclusive, offset)
+        if exclusivity == "first_step":
+            both &= pair_step == 0
         if not both.any():
             return result
         exclusive = both if exclusive is None else (exclusive | both)
@@ -314,7 +332,7 @@ def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, 
                             v_lindistflow_pu=v_lin,
                             vvn_lindistflow=_vvn(v_lin, pb.v_lower_pu, pb.v_upper_pu),
                             voltage_model="lindistflow" if pb.voltage_limits else "none")
-    return result, both
+    return result, both, t_idx
 
 
 # --- the AC correction (exact AC replay of a schedule, offsets, iteration) ---------------------
@@ -419,6 +437,14 @@ def _vva(v_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float) -> float:
     return float(np.sum(np.maximum(v_lower_pu - v_pu, 0.0) + np.maximum(v_pu - v_upper_pu, 0.0)))
 
 
+def lindistflow_voltages(scenario: Scenario, problem: OracleProblem, net_kw: np.ndarray) -> np.ndarray:
+    """LinDistFlow voltages (eq. 11) of each step's station net power ``net_kw`` (kW,
+    ``(n_steps, n_stations)``) on ``scenario``'s base load, p.u., ``(n_steps, n_bus)``: the voltages
+    the LP computes (``OracleSchedule.v_lindistflow_pu`` for its own schedule)."""
+    buses = ChargerLayout.from_stations(problem.stations).station_bus
+    return _lindistflow_base_pu(scenario, problem) + np.asarray(net_kw, float) @ problem.sensitivity_pu_per_kw[:, buses].T
+
+
 def idle_voltages(scenario: Scenario, injections: Injections, model) -> np.ndarray:
     """Voltages of ``scenario`` with every charger idle (station net power ``-PV``), p.u., ``(n_steps, n_bus)``."""
     return replay_voltages(-np.asarray(scenario.pv_kw, float), injections, model)
@@ -462,7 +488,7 @@ def unplanned_violations(v_pu: np.ndarray, v_plan_pu: np.ndarray, v_lower_pu: fl
 def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, injections: Injections | None = None,
                         max_iterations: int = AC_MAX_ITERATIONS, margin_pu: float = AC_MARGIN_PU,
                         refine: bool = True, initial_offset_pu: np.ndarray | None = None,
-                        max_rounds: int = 10) -> OracleSchedule:
+                        max_rounds: int = 10, exclusivity: str = "all") -> OracleSchedule:
     """The oracle day planned on AC-corrected LinDistFlow voltages, iterated against exact AC.
 
     Iteration ``k = 1, 2, ...`` (at most ``max_iterations`` LP solves):
@@ -501,7 +527,7 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
             where it can, p.u. (>= 0; at least ``problem.limit_margin_pu`` is kept).
         refine: go on after the first safe iterate for a cheaper safe one (see above).
         initial_offset_pu: offset of the first solve, p.u., ``(n_steps, n_bus)`` (default zeros).
-        max_rounds: exclusivity rounds per LP solve (:func:`solve_oracle_day`).
+        max_rounds, exclusivity: exclusivity rounds and rule of each LP solve (:func:`solve_oracle_day`).
 
     Raises:
         ValueError: a bad argument (named).
@@ -530,7 +556,7 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
     log: list[tuple[int, int, int, float]] = []
     stalled = 0
     for k in range(1, int(max_iterations) + 1):
-        sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset)
+        sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset, exclusivity=exclusivity)
         try:
             v_ac = replay_voltages(station_net_kw(sched.p_kw, scenario, problem.stations), inj, ac_model)
         except PowerFlowDivergedError as err:
@@ -612,7 +638,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     )
 
 
-__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "IDLE_TOL_PU", "REFINE_TOL_AUD", "Injections", "OracleError",
+__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "EXCLUSIVITY_RULES", "IDLE_TOL_PU", "REFINE_TOL_AUD", "Injections", "OracleError", "lindistflow_voltages",
                           "OracleProblem", "OracleSchedule", "excess_violations", "idle_voltages",
                           "oracle_problem_from_env", "problem_injections", "replay_voltages", "solve_oracle_day",
                           "solve_oracle_day_ac", "station_net_kw", "unplanned_violations", "with_ac_report"]
