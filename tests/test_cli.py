@@ -6,6 +6,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -189,6 +190,27 @@ def test_baseline_progress_bar_and_no_progress(tmp_path, capsys):
     assert main(["baseline", "uncontrolled", "--out", str(tmp_path / "b"), "--no-progress"]) == 0
     captured = capsys.readouterr()
     assert "| uncontrolled |" in captured.out and captured.err == ""
+
+
+def test_baseline_preset_and_ac_judge(tmp_path, capsys):
+    """``--preset`` picks the layout; AC judges by default, LinDistFlow sits beside it."""
+    assert main(["baseline", "uncontrolled", "--preset", "paper", "--out", str(tmp_path / "p"), "--no-progress"]) == 0
+    paper = pd.read_csv(tmp_path / "p" / "days.csv")
+    assert main(["baseline", "uncontrolled", "--out", str(tmp_path / "s"), "--no-progress"]) == 0
+    stressed = pd.read_csv(tmp_path / "s" / "days.csv")
+    assert main(["baseline", "uncontrolled", "--voltage-model", "lindistflow", "--out", str(tmp_path / "l"),
+                 "--no-progress"]) == 0
+    lin = pd.read_csv(tmp_path / "l" / "days.csv")
+    table = (tmp_path / "s" / "table.md").read_text()
+    assert "VVN LinDistFlow" in table and "| ac |" in table
+    # the stressed preset's 160 chargers draw far more than the paper's 20, and violate far more under AC
+    assert stressed["bought_kwh"].sum() > 4 * paper["bought_kwh"].sum()
+    assert stressed["vvn"].sum() >= 20 * len(stressed) > paper["vvn"].sum()
+    np.testing.assert_array_equal(stressed["vvn_lindistflow"], lin["vvn"])
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["baseline", "uncontrolled", "--preset", "nope"])
+    assert exc.value.code == 2 and "--preset" in capsys.readouterr().err
 
 
 def test_reproduce_workers_default_to_the_available_cores(tmp_path, monkeypatch, capsys):
