@@ -121,22 +121,26 @@ def all_connected_day(load: float) -> Scenario:
                     sessions(ALL_AT_ZERO), EVSessions.empty())  # no PV: nothing cheaper than the two hours
 
 
-@pytest.mark.parametrize("voltage_model, load", [("lindistflow", 0.55), ("ac", 0.30)])
-def test_mpc_with_perfect_information_costs_what_the_oracle_costs(voltage_model, load):
+@pytest.mark.parametrize("voltage_model, rel", [("lindistflow", 1e-6), ("ac", 1e-4)])
+def test_mpc_with_perfect_information_costs_what_the_oracle_costs(voltage_model, rel):
     # With every EV known from step 0 and a perfect forecast, the MPC's first plan is the oracle's
     # and every later plan is the optimal continuation of it (principle of optimality), so the day
-    # costs the same up to solver tolerance: within 1e-6 relative. LinDistFlow with binding limits;
-    # AC on a lighter day (limits not binding, where the oracle's and the MPC's AC offsets agree).
+    # costs the same. LinDistFlow (the limits bind): up to solver tolerance, within 1e-6 relative.
+    # AC: the oracle refines its AC offsets over up to 8 solves, the MPC makes one solve per step
+    # with the offsets of its previous plan; both reach the same limits within 1e-4 relative
+    # (measured 7e-6), and both are clean under AC.
+    load = 0.55
     scenario = all_connected_day(load)
     env = EVChargingGridEnv(scenarios=[scenario], stations=BUS17, voltage_model=voltage_model)
     orc = oracle(voltage_model=voltage_model)
     res_oracle = evaluate(orc, env=env)
     pol = mpc(forecaster=PerfectForecaster(), voltage_model=voltage_model)
     res_mpc = evaluate(pol, env=env)
-    if voltage_model == "lindistflow":
-        assert orc.schedules[0].voltage_slack_pu == 0.0
-        assert np.isclose(orc.schedules[0].v_pu.min(), 0.95, atol=1e-6)  # the limit binds
-    assert res_mpc.totals["cost_aud"] == pytest.approx(res_oracle.totals["cost_aud"], rel=1e-6)
+    sched = orc.schedules[0]
+    assert sched.voltage_slack_pu == 0.0
+    v_min = sched.v_pu.min() if voltage_model == "lindistflow" else sched.v_ac_pu.min()
+    assert 0.95 < v_min < 0.95 + 1e-5  # the limit binds
+    assert res_mpc.totals["cost_aud"] == pytest.approx(res_oracle.totals["cost_aud"], rel=rel)
     assert res_mpc.totals["unfinished_kwh"] == pytest.approx(0.0, abs=1e-6)
     assert res_mpc.totals["vvn"] == res_oracle.totals["vvn"] == 0
     assert len(pol.solve_times_s) == N and min(pol.solve_times_s) > 0.0
