@@ -20,10 +20,18 @@ Formulation (``k`` runs over the connected (step, charger) pairs; powers kW, ene
   so a binary per (step, station) picks its import/export side (a small MILP, HiGHS);
 * degradation ``kappa^batt 0.5 |dE_k| / (E^cap L^cyc)`` through an epigraph variable (eq. 6);
 * unmet demand ``sigma (E^dem - E_dep)^+`` through an epigraph variable (eq. 12);
-* voltages ``v_t = v_base_t + S_p[:, station buses] N_t`` within ``[V_lower, V_upper]``
+* voltages ``v_t = v_base_t + S_p[:, station buses] N_t (+ offset_t)`` within ``[V_lower, V_upper]``
   (eq. 10; LinDistFlow, eq. 11, is linear, so this is exact for that model). When the limits
   cannot be met on a day (base load alone violates them) each bus-step gets a slack ``s >= 0``
   penalised at ``slack_penalty_aud_per_pu`` and the total slack is reported.
+
+AC correction (:func:`solve_oracle_day_ac`): LinDistFlow neglects losses and sits above the
+exact AC voltages by up to a few thousandths of a p.u., so a schedule that meets the LinDistFlow
+limits can violate under AC. An optional per-step, per-bus ``offset`` (argument
+``voltage_offset_pu`` of :func:`solve_oracle_day`, shape ``(n_steps, n_bus)``, default zero: the
+paper's model exactly) is added to the LinDistFlow voltages in eq. (10); the AC iteration sets it
+to ``v_ac - v_lin`` of the previous schedule, replayed under exact AC, and solves again until the
+replay has no violation that the LP did not plan through its slack (docs/baselines.md).
 
 Exclusivity (eqs. 1-3): with ``eta^ch eta^disch < 1`` charging and discharging one EV at the
 same time only burns energy, so the relaxation is exact unless burning energy pays (negative
