@@ -121,14 +121,15 @@ def all_connected_day(load: float) -> Scenario:
                     sessions(ALL_AT_ZERO), EVSessions.empty())  # no PV: nothing cheaper than the two hours
 
 
-@pytest.mark.parametrize("voltage_model, rel", [("lindistflow", 1e-6), ("ac", 1e-4)])
+@pytest.mark.parametrize("voltage_model, rel", [("lindistflow", 1e-6), ("ac", 5e-3)])
 def test_mpc_with_perfect_information_costs_what_the_oracle_costs(voltage_model, rel):
     # With every EV known from step 0 and a perfect forecast, the MPC's first plan is the oracle's
     # and every later plan is the optimal continuation of it (principle of optimality), so the day
     # costs the same. LinDistFlow (the limits bind): up to solver tolerance, within 1e-6 relative.
-    # AC: the oracle refines its AC offsets over up to 8 solves, the MPC makes one solve per step
-    # with the offsets of its previous plan; both reach the same limits within 1e-4 relative
-    # (measured 7e-6), and both are clean under AC.
+    # AC: both plan on AC-corrected limits, but not the same ones: the oracle iterates over the
+    # whole day (and backs off where an iterate surprised it), the MPC makes one solve per step
+    # with the offsets of its previous plan; both end within a few 1e-5 p.u. of the limit, which
+    # is worth about 0.1 % of this day's cost (measured 35.694 vs 35.657 AUD): within 5e-3 relative.
     load = 0.55
     scenario = all_connected_day(load)
     env = EVChargingGridEnv(scenarios=[scenario], stations=BUS17, voltage_model=voltage_model)
@@ -139,7 +140,7 @@ def test_mpc_with_perfect_information_costs_what_the_oracle_costs(voltage_model,
     sched = orc.schedules[0]
     assert sched.voltage_slack_pu == 0.0
     v_min = sched.v_pu.min() if voltage_model == "lindistflow" else sched.v_ac_pu.min()
-    assert 0.95 < v_min < 0.95 + 1e-5  # the limit binds
+    assert 0.95 < v_min < 0.95 + 1e-4  # the limit binds (LinDistFlow: to 1e-7; AC: measured 2.9e-5)
     assert res_mpc.totals["cost_aud"] == pytest.approx(res_oracle.totals["cost_aud"], rel=rel)
     assert res_mpc.totals["unfinished_kwh"] == pytest.approx(0.0, abs=1e-6)
     assert res_mpc.totals["vvn"] == res_oracle.totals["vvn"] == 0
@@ -163,7 +164,7 @@ def test_mpc_leaves_no_unmet_demand_on_a_feasible_day(horizon_steps):
 def test_mpc_on_a_default_day_meets_demand():
     from evsafe.data import ScenarioSet as Set
 
-    scenarios = Set.default(seed=0, n_days=10)
+    scenarios = Set.default(seed=0, n_days=10, preset="paper")  # 20 chargers: ~60 LP steps in ~4 s
     pol = mpc()
     res = evaluate(pol, scenarios, voltage_model="ac", days=[0])
     assert res.totals["unfinished_kwh"] == pytest.approx(0.0, abs=1e-6)

@@ -158,11 +158,20 @@ def test_violation_classes_on_hand_voltages():
 def test_default_days_corrected_oracle_is_no_less_safe_than_idle_under_ac():
     from evsafe.data import ScenarioSet
 
-    scenarios = ScenarioSet.default(seed=0, n_days=10)  # 8 train + 2 test days
+    # 8 train + 2 test days of each preset. On test day 1 of the stressed preset (160 chargers; in
+    # one-hour steps here, to keep the test fast) the LP is degenerate and its iterates move load
+    # to where the previous offset is stale: 5, 1, 2, then 0 unplanned violations (the backoff)
+    runs = [(ScenarioSet.default(seed=0, n_days=10, preset="paper"), [0, 1]),
+            (ScenarioSet.default(seed=0, n_days=10, preset="stressed", dt_h=1.0), [1])]
+    for scenarios, days in runs:
+        check_no_less_safe_than_idle(scenarios, days)
+
+
+def check_no_less_safe_than_idle(scenarios, days) -> None:
     pol = oracle()
-    res = evaluate(pol, scenarios, voltage_model="ac")
+    res = evaluate(pol, scenarios, voltage_model="ac", days=days)
     n_actions = sum(s.n_chargers for s in scenarios.stations) + len(scenarios.stations)
-    idle = evaluate(lambda obs: np.zeros(n_actions), scenarios, voltage_model="ac")  # every charger idle
+    idle = evaluate(lambda obs: np.zeros(n_actions), scenarios, voltage_model="ac", days=days)  # every charger idle
     for sched, (_, row), (_, idle_row) in zip(pol.schedules, res.days.iterrows(), idle.days.iterrows(), strict=True):
         assert row["vvn"] <= idle_row["vvn"]
         # the oracle's own AC replay is the env's AC evaluation of the schedule

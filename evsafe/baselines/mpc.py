@@ -21,8 +21,10 @@ buy >= sell at step ``t``, else ``-1``), and plans again at the next step.
 Voltage limits (``voltage_model="ac"``, the default): the limits of eq. (10) are planned on
 LinDistFlow plus the AC offset of :mod:`evsafe.baselines.oracle_lp`, taken from an exact AC replay
 (under the *forecast* base load) of a reference trajectory: the previous step's plan for the
-steps it covers and every charger idle for the others; then ``ac_iterations_per_step`` LP solves
-of the AC iteration (:func:`~evsafe.baselines.oracle_lp.solve_oracle_day_ac`, ``refine=False``).
+steps it covers and every charger idle for the others; then at most ``ac_iterations_per_step``
+LP solves of the AC iteration (:func:`~evsafe.baselines.oracle_lp.solve_oracle_day_ac`,
+``refine=False``: it stops at the first plan whose AC replay under the forecast has no unplanned
+violation, usually the first).
 Where there is no previous plan (the first step of the day, or after a step with no EV) the AC
 iteration runs for up to ``max_iterations`` solves instead. ``voltage_model="lindistflow"`` plans
 on the paper's LinDistFlow limits; ``voltage_limits=False`` ignores voltages.
@@ -239,7 +241,7 @@ class MPCPolicy:
 
     def __init__(self, horizon_steps: int | None = None, forecaster: Forecaster | None = None,
                  voltage_limits: bool = True, voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU,
-                 ac_iterations_per_step: int = 1, max_iterations: int = AC_MAX_ITERATIONS):
+                 ac_iterations_per_step: int = 3, max_iterations: int = AC_MAX_ITERATIONS):
         check_planning_args(voltage_model, max_iterations, margin_pu, "mpc")
         if horizon_steps is not None and (isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer))
                                           or horizon_steps < 1):
@@ -337,7 +339,7 @@ class MPCPolicy:
 
 
 def mpc(horizon_steps: int | None = None, forecaster: Forecaster | None = None, voltage_limits: bool = True,
-        voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU, ac_iterations_per_step: int = 1,
+        voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU, ac_iterations_per_step: int = 3,
         max_iterations: int = AC_MAX_ITERATIONS) -> MPCPolicy:
     """A model-predictive controller that re-solves the oracle's LP every step on what is known then.
 
@@ -351,7 +353,9 @@ def mpc(horizon_steps: int | None = None, forecaster: Forecaster | None = None, 
             replay of the previous step's plan under the forecast base load); ``"lindistflow"``:
             the paper's LinDistFlow limits.
         margin_pu: the AC-corrected limits are tightened by this much, p.u.
-        ac_iterations_per_step: LP solves per step of the AC iteration after the first step (>= 1).
+        ac_iterations_per_step: most LP solves per step of the AC iteration after the first step
+            (>= 1); a step stops at its first plan whose AC replay (under the forecast) has no
+            unplanned violation, usually the first.
         max_iterations: LP solves of the AC iteration where no previous plan exists (first step).
 
     Raises:

@@ -99,7 +99,8 @@ class OracleSchedule(NamedTuple):
         binaries: number of exclusivity and import/export binaries the solve needed.
         status: cvxpy status string of the final solve.
         offset_pu: voltage offset the final LP used (eq. 10 sees ``v_lin + offset``), p.u.,
-            ``(n_steps, n_bus)``; zeros for the paper's LinDistFlow limits.
+            ``(n_steps, n_bus)``; zeros for the paper's LinDistFlow limits; for the AC iteration
+            ``v_ac - v_lin`` of the previous iterate minus its backoff.
         v_lindistflow_pu: LinDistFlow voltages of the schedule (eq. 11), p.u., ``(n_steps, n_bus)``.
         vvn_lindistflow: bus-steps of ``v_lindistflow_pu`` outside ``[V_lower, V_upper]`` (eq. 14, strict).
         voltage_model: the voltages the limits were planned on: ``"lindistflow"`` (the paper's),
@@ -355,6 +356,9 @@ AC_MARGIN_PU = 0.0
 AC_MAX_ITERATIONS = 8
 #: The refining AC iteration counts a safe iterate as cheaper only below the best by this much, AUD.
 REFINE_TOL_AUD = 1e-3
+#: Extra backoff of the AC iteration at a bus-step that left the band unplanned, p.u., on top of
+#: how far it went out.
+BACKOFF_STEP_PU = 1e-5
 #: A schedule's AC voltage counts as "no worse than idle" within this tolerance, p.u.
 IDLE_TOL_PU = 1e-6
 
@@ -509,7 +513,13 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
        every AC-violating bus-step is one the LP planned as a violation through its penalised
        slack, i.e. one that its least-violating schedule cannot avoid;
     3. set ``offset = v_ac - v_lin`` of this schedule (the AC voltages minus the LinDistFlow
-       voltages of the same injections) and solve again.
+       voltages of the same injections), minus a backoff, and solve again. The backoff is zero
+       until an AC-corrected iterate (``k >= 2``, or ``k = 1`` with ``initial_offset_pu``) has an
+       unplanned violation; then it grows at those bus-steps by how far AC went outside the band
+       plus :data:`BACKOFF_STEP_PU`, on that side, and never shrinks. (The LP is degenerate on
+       days with many EVs: equally cheap schedules move load between steps and stations, to
+       where the offset of the previous schedule is stale; the backoff makes the iteration
+       converge there: on the 15 test days of the stressed preset every day ends safe.)
 
     Stopping rule: at the first safe iterate when ``refine`` is ``False``. With ``refine``
     (default) the iteration goes on, because the first safe iterate plans with the losses of the
@@ -559,6 +569,7 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
                           f"diverged ({err}); plan with voltage_model='lindistflow'") from None
     idle_vvn = _vvn(v_idle, lo, hi)
     offset = _check_offset(initial_offset_pu, scenario, problem)
+    backoff = np.zeros((scenario.n_steps, problem.sensitivity_pu_per_kw.shape[0]))  # signed: + tightens V_lower
     best: OracleSchedule | None = None
     best_key: tuple[int, float, float] | None = None
     log: list[tuple[int, int, int, float]] = []
@@ -586,7 +597,14 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
             stalled += 1
         if (n_unplanned == 0 and not refine) or stalled >= 2:
             break
-        new_offset = v_ac - sched.v_lindistflow_pu
+        if offset is not None:
+            # the AC-corrected plan left the band unplanned (its schedule moved away from the one
+            # its offset was taken at): back off there by how far AC went out plus
+            # BACKOFF_STEP_PU, on the side it went out (a bus-step is never near both limits);
+            # the backoff only grows. (The first, uncorrected plan's errors are the offset's.)
+            backoff += np.where(unplanned & (v_ac < lo), lo - v_ac + BACKOFF_STEP_PU, 0.0)
+            backoff -= np.where(unplanned & (v_ac > hi), v_ac - hi + BACKOFF_STEP_PU, 0.0)
+        new_offset = v_ac - sched.v_lindistflow_pu - backoff
         if offset is not None and np.max(np.abs(new_offset - offset)) <= 1e-12:
             break  # a fixed point: the next LP would be this one
         offset = new_offset
@@ -646,7 +664,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     )
 
 
-__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "EXCLUSIVITY_RULES", "IDLE_TOL_PU", "REFINE_TOL_AUD", "Injections", "OracleError", "lindistflow_voltages",
+__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "BACKOFF_STEP_PU", "EXCLUSIVITY_RULES", "IDLE_TOL_PU", "REFINE_TOL_AUD", "Injections", "OracleError", "lindistflow_voltages",
                           "OracleProblem", "OracleSchedule", "excess_violations", "idle_voltages",
                           "oracle_problem_from_env", "problem_injections", "replay_voltages", "solve_oracle_day",
                           "solve_oracle_day_ac", "station_net_kw", "unplanned_violations", "with_ac_report"]
