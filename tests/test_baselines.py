@@ -81,8 +81,8 @@ def test_relaxed_exclusivity_is_enforced_when_burning_energy_pays():
 def default_results():
     from evsafe.data import ScenarioSet
 
-    scenarios = ScenarioSet.default(seed=0)
-    days = None  # every test day (15)
+    scenarios = ScenarioSet.default(seed=0, n_days=15)  # the stressed preset, 3 test days
+    days = None  # every test day
     orc = oracle()
     res = {
         "uncontrolled": evaluate(uncontrolled(), scenarios, days=days),
@@ -102,8 +102,9 @@ def test_oracle_bounds_and_replay(default_results):
     # the replay through the env reproduces every day's LP objective
     for sched, (_, row) in zip(orc.schedules, res["oracle"].days.iterrows(), strict=True):
         assert row["cost_aud"] == pytest.approx(sched.objective_aud, rel=1e-6)
-        if sched.voltage_slack_pu == 0.0:
-            assert row["vvn"] == 0  # meets the LinDistFlow limits whenever feasible
+        # the env's AC judge sees the oracle's own AC replay; the AC-safe plan adds no violation
+        # that the idle day does not force
+        assert row["vvn"] == sched.ac_vvn and sched.ac_vvn_excess == 0 and sched.ac_vvn <= sched.ac_vvn_idle
 
 
 def test_uncontrolled_violates_and_rule_based_violates_less(default_results):
