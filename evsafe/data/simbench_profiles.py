@@ -183,11 +183,9 @@ def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
 
 
 #: Default base-load multiplier at each day's peak quarter-hour (``"daily"`` normalisation),
-#: applied to the case33bw nominal loads (P and Q). Chosen for the env's default voltage model
-#: (LinDistFlow) with experiments/calibrate_default_model.py on the 60 train days of
-#: ``ScenarioSet.default(seed=0)``: without EVs 0.00 bus-step violations per day, with
-#: uncontrolled charging of the ACN-fitted sessions 1.53 per day (at most 9); under exact AC
-#: (pandapower, experiments/calibrate_base_load.py, 366 SimBench days) the same value gives
-#: 5.55 per day without EVs and 24.0 with all 20 chargers at 22 kW from 17:00 to 21:00.
-#: Numbers and alternatives in docs/calibration.md.
+#: applied to the case33bw nominal loads (P and Q), used by both scenario presets
+#: (evsafe.data.presets): the highest level, in steps of 0.01, at which the network with every
+#: charger idle has at most 0.5 AC-violating bus-steps per train day of
+#: ``ScenarioSet.default(seed=0)`` (measured 0.00 at 0.59 and 1.50 at 0.60 on the paper layout,
+#: experiments/calibrate_presets.py). Numbers, alternatives and history in docs/calibration.md.
 DEFAULT_PEAK_LOAD_MULTIPLIER = 0.59
