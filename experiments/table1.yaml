@@ -33,6 +33,7 @@ data:
   prices: null
   solar: null
   preset: stressed
+  n_days: null
   split_seed: 0
   validation_days: 0
 train:

@@ -29,6 +29,7 @@ data:
   prices: null
   solar: null
   preset: paper
+  n_days: null
   split_seed: 0
   validation_days: 0
 train:

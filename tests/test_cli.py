@@ -18,6 +18,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: Small networks and a 1-day warm-up so a training episode takes about a second.
 TINY = {
+    # the paper's 20 chargers and 5 days (4 train, 1 test): the reference policies (MPC, AC oracle) stay quick
+    "data": {"preset": "paper", "n_days": 5},
     "train": {"episodes": 2, "eval_every_episodes": 1, "eval_days": 1, "checkpoint_every_episodes": 1,
               "n_envs": 1},
     "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 2000}
@@ -60,10 +62,11 @@ def test_train_writes_model_tensorboard_and_config_then_evaluate(algo, tmp_path,
     assert main(["evaluate", str(run)]) == 0
     captured = capsys.readouterr()
     assert f"| {algo} |" in captured.out
-    assert "test days (ac)" in captured.err and "15/15" in captured.err  # the progress bar (AC judges)
-    assert "15/15" not in captured.out
+    assert "test days (ac)" in captured.err and "1/1" in captured.err  # the progress bar (AC judges)
+    assert "1/1" not in captured.out
     days = pd.read_csv(run / "evaluation" / "ac" / "days.csv")
-    assert len(days) == 15  # every test day of the default scenarios
+    assert len(days) == 1  # every test day of the config's 5-day scenario set
+    assert config.data.preset == "paper" and config.data.n_days == 5
 
 
 def test_resume_continues_from_the_last_checkpoint(tmp_path, tiny_config, monkeypatch):
@@ -101,17 +104,27 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     assert main(["reproduce", "--quick", "--config", str(tiny_config), "--episodes", "1", "--seeds", "1",
                  "--out", str(out)]) == 0
     table = pd.read_csv(out / "table1.csv")
-    assert list(table["policy"]) == ["sacl", "sac", "ddpg", "uncontrolled", "rule_based", "oracle"]
-    for col in ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "cost_aud_std", "seeds", "oracle_gap"):
+    assert list(table["policy"]) == ["sacl", "sac", "ddpg", "uncontrolled", "rule_based", "mpc", "oracle",
+                                     "oracle_unconstrained"]
+    for col in ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "vvn_lindistflow", "vva_lindistflow", "cost_aud_std",
+                "seeds", "oracle_gap", "floor_gap"):
         assert col in table.columns
     oracle = table.set_index("policy").loc["oracle"]
     assert oracle["oracle_gap"] == 0.0
     assert (table["oracle_gap"] >= -1e-6).all()  # the oracle is a lower bound of every policy
-    for fig in ("fig2_reward_convergence.png", "fig3_station_power.png", "fig4_vva_histogram.png"):
+    floor = table.set_index("policy").loc["oracle_unconstrained"]
+    assert floor["floor_gap"] == 0.0 and (table["floor_gap"] >= -1e-6).all()  # the floor of every policy
+    for fig in ("fig2_reward_convergence.png", "fig3_station_power.png", "fig4_vva_histogram.png",
+                "fig4_beta_sweep.png"):
         assert (out / fig).stat().st_size > 1000
-    assert "| sacl |" in (out / "table1.md").read_text()
+    assert "| sacl |" in (out / "table1.md").read_text() and "VVN (LinDistFlow)" in (out / "table1.md").read_text()
     runs = pd.read_csv(out / "runs.csv")
     assert sorted(runs["beta"].unique()) == [0.0, 0.5, 1.0] and (runs["status"] == "ok").all()
+    sacl = runs[runs["algo"] == "sacl"]
+    assert (sacl["cost_limit"] > 0).all() and (sacl["final_lambda"] >= 0).all()
+    # the budget is in c_t units at each beta: VVA only at beta = 0, VVN only at beta = 1
+    limits = sacl.set_index("beta")["cost_limit"]
+    assert limits[0.0] < limits[1.0]
 
 
 def test_experiments_table1_yaml_is_the_builtin_default():

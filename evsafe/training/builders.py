@@ -22,8 +22,12 @@ def build_scenarios(config: ExperimentConfig):
     if config.env.stations is not None:
         kwargs["stations"] = config.env.stations
     if all(v is None for v in files.values()):
+        if config.data.n_days is not None:
+            kwargs["n_days"] = config.data.n_days
         scenarios = ScenarioSet.default(**kwargs)
     else:
+        if config.data.n_days is not None:
+            raise ValueError("data.n_days applies to the embedded default only, not to data files")
         scenarios = ScenarioSet.from_files(**files, **kwargs)
     if config.data.validation_days > 0:
         scenarios = scenarios.carve_validation(config.data.validation_days, seed=config.data.split_seed)

@@ -148,6 +148,8 @@ class DataConfig:
         preset: scenario preset (:mod:`evsafe.data.presets`): station layout and base-load
             level; ``"stressed"`` (default, where safety binds) or ``"paper"`` (the paper's
             layout). ``env.stations``, when given, replaces the preset's layout.
+        n_days: number of days of the embedded default (``None``: 75, i.e. 60 train + 15 test);
+            a smaller set makes smoke runs and tests fast. Not used with data files.
         split_seed: seed of the train/test day split (independent of the RL seed).
         validation_days: when > 0, train on the train days minus this many and evaluate on
             those (``ScenarioSet.carve_validation``, seeded by ``split_seed``) instead of the
@@ -159,6 +161,7 @@ class DataConfig:
     prices: str | None = None
     solar: str | None = None
     preset: str = "stressed"
+    n_days: int | None = None
     split_seed: int = 0
     validation_days: int = 0
 
@@ -262,6 +265,9 @@ class ExperimentConfig:
 
         if self.data.preset not in PRESET_NAMES:
             raise ValueError(f"data.preset must be one of {PRESET_NAMES}, got {self.data.preset!r}")
+        n_days = self.data.n_days
+        if n_days is not None and (isinstance(n_days, bool) or not isinstance(n_days, int) or not 2 <= n_days <= 366):
+            raise ValueError(f"data.n_days must be null or an integer in [2, 366], got {n_days!r}")
         if self.data.validation_days < 0:
             raise ValueError(f"data.validation_days must be >= 0, got {self.data.validation_days!r}")
         if self.train.timesteps is not None and self.train.timesteps <= 0:
