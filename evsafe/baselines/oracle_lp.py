@@ -352,8 +352,10 @@ def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, 
 #: unplanned AC violation after 2 LP solves (docs/baselines.md); each 1e-5 p.u. of margin costs
 #: about 0.03 AUD per day there. The MPC, which plans on forecasts, sets its own.
 AC_MARGIN_PU = 0.0
-#: Default number of LP solves of the AC iteration (the first one is the LinDistFlow plan).
-AC_MAX_ITERATIONS = 8
+#: Default most LP solves of the AC iteration (the first one is the LinDistFlow plan). Most days
+#: need 2-6; a stressed-preset day whose degenerate LP moved its load across six equally cheap
+#: evening steps, one stale offset after the other, needed 8.
+AC_MAX_ITERATIONS = 12
 #: The refining AC iteration counts a safe iterate as cheaper only below the best by this much, AUD.
 REFINE_TOL_AUD = 1e-3
 #: Extra backoff of the AC iteration at a bus-step that left the band unplanned, p.u., on top of
@@ -516,18 +518,25 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
        voltages of the same injections), minus a backoff, and solve again. The backoff is zero
        until an AC-corrected iterate (``k >= 2``, or ``k = 1`` with ``initial_offset_pu``) has an
        unplanned violation; then it grows at those bus-steps by how far AC went outside the band
-       plus :data:`BACKOFF_STEP_PU`, on that side, and never shrinks. (The LP is degenerate on
+       plus :data:`BACKOFF_STEP_PU`, doubled for each earlier surprise at the same bus-step, on
+       that side, and never shrinks. (The LP is degenerate on
        days with many EVs: equally cheap schedules move load between steps and stations, to
        where the offset of the previous schedule is stale; the backoff makes the iteration
        converge there: on the 15 test days of the stressed preset every day ends safe.)
 
+    The offsets of the AC-corrected iterates are kept as an envelope: per bus-step the most
+    conservative ``v_ac - v_lin`` seen so far (the lowest where AC is in the lower half of the
+    band, the highest in the upper half), so load that the (often degenerate) LP moves to a step
+    whose gap was taken at a lighter schedule meets the heavier gap when it comes back.
+
     Stopping rule: at the first safe iterate when ``refine`` is ``False``. With ``refine``
     (default) the iteration goes on, because the first safe iterate plans with the losses of the
     previous, heavier schedule and so keeps a few 1e-4 p.u. of unused headroom; it keeps the
-    cheapest safe iterate. Either way it stops when two solves in a row did not improve on the
-    best iterate (a safe one beats an unsafe one; unsafe ones rank by fewer unplanned bus-steps,
-    then less unplanned VVA; safe ones by an objective lower by more than 1e-3 AUD), at a fixed
-    point (the offset no longer changes), or after ``max_iterations`` solves.
+    cheapest safe iterate. Once a safe iterate exists it stops when two solves in a row did not
+    improve on the best one (a safe one beats an unsafe one; unsafe ones rank by fewer unplanned
+    bus-steps, then less unplanned VVA; safe ones by an objective lower by more than 1e-3 AUD);
+    before that every unsafe iterate tightens the limits and it goes on. It also stops at a fixed
+    point (the offset no longer changes) and after ``max_iterations`` solves.
 
     At an offset equal to ``v_ac - v_lin`` of its own schedule the LP's voltages are the AC
     voltages: a fixed point is the LP of eq. (13) with its slack penalty solved on AC voltages
@@ -570,6 +579,8 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
     idle_vvn = _vvn(v_idle, lo, hi)
     offset = _check_offset(initial_offset_pu, scenario, problem)
     backoff = np.zeros((scenario.n_steps, problem.sensitivity_pu_per_kw.shape[0]))  # signed: + tightens V_lower
+    surprised = np.zeros(backoff.shape, dtype=np.int64)  # unplanned violations so far, per bus-step
+    envelope: np.ndarray | None = None  # most conservative AC gap of the AC-corrected iterates
     best: OracleSchedule | None = None
     best_key: tuple[int, float, float] | None = None
     log: list[tuple[int, int, int, float]] = []
@@ -595,16 +606,29 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
             ), key, 0
         else:
             stalled += 1
-        if (n_unplanned == 0 and not refine) or stalled >= 2:
-            break
+        if (n_unplanned == 0 and not refine) or (stalled >= 2 and best_key[0] == 0):
+            break  # (while no iterate is safe, every unsafe one tightens the limits: go on)
         if offset is not None:
             # the AC-corrected plan left the band unplanned (its schedule moved away from the one
             # its offset was taken at): back off there by how far AC went out plus
-            # BACKOFF_STEP_PU, on the side it went out (a bus-step is never near both limits);
-            # the backoff only grows. (The first, uncorrected plan's errors are the offset's.)
-            backoff += np.where(unplanned & (v_ac < lo), lo - v_ac + BACKOFF_STEP_PU, 0.0)
-            backoff -= np.where(unplanned & (v_ac > hi), v_ac - hi + BACKOFF_STEP_PU, 0.0)
-        new_offset = v_ac - sched.v_lindistflow_pu - backoff
+            # BACKOFF_STEP_PU, times 2^(earlier surprises there), on the side it went out (a
+            # bus-step is never near both limits); the backoff only grows. (The first,
+            # uncorrected plan's errors are the offset's.)
+            surprised += unplanned
+            grow = 2.0 ** np.maximum(surprised - 1, 0)  # doubles each time a bus-step surprises again
+            backoff += np.where(unplanned & (v_ac < lo), (lo - v_ac + BACKOFF_STEP_PU) * grow, 0.0)
+            backoff -= np.where(unplanned & (v_ac > hi), (v_ac - hi + BACKOFF_STEP_PU) * grow, 0.0)
+        gap = v_ac - sched.v_lindistflow_pu  # the AC offset at this schedule
+        if offset is not None:
+            # keep, per bus-step, the most conservative gap of the AC-corrected iterates (the
+            # lowest where AC is in the lower half of the band, the highest in the upper half), so
+            # load the LP moves to a step whose gap was taken at a lighter schedule meets the
+            # heavier gap when it comes back
+            low_half = v_ac < 0.5 * (lo + hi)
+            envelope = gap if envelope is None else np.where(low_half, np.minimum(envelope, gap),
+                                                             np.maximum(envelope, gap))
+            gap = envelope
+        new_offset = gap - backoff
         if offset is not None and np.max(np.abs(new_offset - offset)) <= 1e-12:
             break  # a fixed point: the next LP would be this one
         offset = new_offset
