@@ -107,13 +107,18 @@ def test_oracle_bounds_and_replay(default_results):
         assert row["vvn"] == sched.ac_vvn and sched.ac_vvn_excess == 0 and sched.ac_vvn <= sched.ac_vvn_idle
 
 
-def test_uncontrolled_violates_and_rule_based_violates_less(default_results):
-    res, _ = default_results
-    unc, rule = res["uncontrolled"].totals, res["rule_based"].totals
+def test_uncontrolled_violates_rule_based_is_cheaper_oracle_is_safest(default_results):
+    """On the stressed preset uncontrolled charging violates; rule_based is cheaper but not safer:
+    it piles the residential EVs into the off-peak window (22:00-24:00), which violates more than
+    charging on arrival (measured on these 3 days: 607 vs 352 AC bus-steps); the AC-safe oracle
+    has none that the idle day does not force."""
+    res, orc = default_results
+    unc, rule, best = res["uncontrolled"].totals, res["rule_based"].totals, res["oracle"].totals
     assert unc["unfinished_kwh"] <= 0.01 * unc["bought_kwh"]
     assert unc["vvn"] > 0
-    assert rule["vvn"] < unc["vvn"]
-    assert rule["vva_pu"] < unc["vva_pu"]
+    assert rule["cost_aud"] < unc["cost_aud"]
+    assert best["vvn"] < min(unc["vvn"], rule["vvn"])
+    assert best["vvn"] == sum(s.ac_vvn_idle for s in orc.schedules) == 0
 
 
 def test_oracle_reports_solver_failure(monkeypatch):

@@ -18,6 +18,8 @@ DT = 0.25
 
 
 def hand_scenario(name: str = "hand", base: float = 0.5) -> Scenario:
+    # a day on the paper's layout (PAPER_STATIONS): envs built from it take preset="paper", the
+    # layout a plain Scenario gets when no stations are given
     """One day, 4 stations: TOU-like buy price, sinusoidal sell price, a PV bell, an evening
     base-load bump; 7 EVs incl. two consecutive on one charger, one arriving at step 0 and
     two staying to the end of the day (departure_step == 96)."""
@@ -74,13 +76,13 @@ def test_gymnasium_and_sb3_check_env(scenario):
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
     for model in ("lindistflow", "ac"):
-        env = EVChargingGridEnv(scenarios=scenario, voltage_model=model)
+        env = EVChargingGridEnv(preset="paper", scenarios=scenario, voltage_model=model)
         gym_check(env, skip_render_check=True)
-        sb3_check(EVChargingGridEnv(scenarios=scenario, voltage_model=model), warn=True)
+        sb3_check(EVChargingGridEnv(preset="paper", scenarios=scenario, voltage_model=model), warn=True)
 
 
 def test_make_passes_config_fields(scenario):
-    env = gym.make("evsafe/EVChargingGrid-v0", scenarios=scenario, voltage_model="ac", beta=0.25, sigma=2.0)
+    env = gym.make("evsafe/EVChargingGrid-v0", preset="paper", scenarios=scenario, voltage_model="ac", beta=0.25, sigma=2.0)
     cfg = env.unwrapped.config
     assert (cfg.voltage_model, cfg.beta, cfg.sigma) == ("ac", 0.25, 2.0)
     assert env.unwrapped.voltage_model.name == "ac"
@@ -96,7 +98,7 @@ def test_make_passes_config_fields(scenario):
 
 
 def test_observation_layout_at_reset(scenario):
-    env = EVChargingGridEnv(scenarios=scenario)
+    env = EVChargingGridEnv(preset="paper", scenarios=scenario)
     obs, info = env.reset(seed=0)
     s = env.obs_slices
     ch = obs[s["chargers"]].reshape(-1, 3)
@@ -120,7 +122,7 @@ def test_observation_layout_at_reset(scenario):
 
 def test_reset_options_pick_days_and_splits():
     days = [hand_scenario(f"d{i}", base=0.3 + 0.1 * i) for i in range(3)]
-    env = EVChargingGridEnv(scenarios=days)
+    env = EVChargingGridEnv(preset="paper", scenarios=days)
     _, info = env.reset(seed=0, options={"day": 2, "split": "test"})
     assert (info["day"], info["split"], info["day_index"]) == ("d2", "test", 2)
     picks = {env.reset(seed=s)[1]["day"] for s in range(20)}
@@ -134,7 +136,7 @@ def test_reset_options_pick_days_and_splits():
 
 
 def test_bad_actions_raise(scenario):
-    env = EVChargingGridEnv(scenarios=scenario)
+    env = EVChargingGridEnv(preset="paper", scenarios=scenario)
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape)
     a[3] = np.nan
@@ -149,7 +151,7 @@ def test_bad_actions_raise(scenario):
 
 def test_config_errors_name_the_field(scenario):
     with pytest.raises(ValueError, match=r"stations\[1\]\.bus"):
-        EVChargingGridEnv(scenarios=scenario, stations=(StationSpec(bus=8), StationSpec(bus=33),
+        EVChargingGridEnv(preset="paper", scenarios=scenario, stations=(StationSpec(bus=8), StationSpec(bus=33),
                                                         StationSpec(bus=22), StationSpec(bus=30)))
     with pytest.raises(ValueError, match="charge_kw"):
         EVChargingGridConfig(stations=({"bus": 8, "charge_kw": -22.0},))
@@ -168,9 +170,9 @@ def test_config_errors_name_the_field(scenario):
     with pytest.raises(ValueError, match="v_upper"):
         EVChargingGridConfig(v_upper=float("nan"))
     with pytest.raises(ValueError, match="no field"):
-        EVChargingGridEnv(scenarios=scenario, betta=0.5)
+        EVChargingGridEnv(preset="paper", scenarios=scenario, betta=0.5)
     with pytest.raises(ValueError, match="stations"):  # 3 stations for a 4-station scenario
-        EVChargingGridEnv(scenarios=scenario, stations=PAPER_STATIONS[:3]).reset(seed=0)
+        EVChargingGridEnv(preset="paper", scenarios=scenario, stations=PAPER_STATIONS[:3]).reset(seed=0)
 
 
 def test_overlapping_sessions_rejected(scenario):
@@ -185,7 +187,7 @@ def test_overlapping_sessions_rejected(scenario):
                    EVSessions.empty())
     assert len(s) == 7
     with pytest.raises(ValueError, match="overlap"):
-        EVChargingGridEnv(scenarios=bad).reset(seed=0)
+        EVChargingGridEnv(preset="paper", scenarios=bad).reset(seed=0)
 
 
 def test_charger_layout_of_uneven_stations():
@@ -209,7 +211,7 @@ def test_charger_layout_of_uneven_stations():
 
 
 def test_energy_bookkeeping_over_a_day(scenario):
-    env = EVChargingGridEnv(scenarios=scenario, sigma=1.7)
+    env = EVChargingGridEnv(preset="paper", scenarios=scenario, sigma=1.7)
     day = run_day(env, random_actions(env, seed=3))
     infos = day["info"]
     assert len(infos) == N
@@ -244,7 +246,7 @@ def test_energy_bookkeeping_over_a_day(scenario):
 
 
 def test_station_balance_and_reward_every_step(scenario):
-    env = EVChargingGridEnv(scenarios=scenario, kappa_batt=9000.0, cycle_life=2500.0)
+    env = EVChargingGridEnv(preset="paper", scenarios=scenario, kappa_batt=9000.0, cycle_life=2500.0)
     day = run_day(env, random_actions(env, seed=4))
     s = scenario.sessions
     cap = np.zeros(env.n_chargers)
@@ -289,7 +291,7 @@ def test_station_balance_and_reward_every_step(scenario):
 
 
 def test_projection_reports_clipped_power(scenario):
-    env = EVChargingGridEnv(scenarios=scenario)
+    env = EVChargingGridEnv(preset="paper", scenarios=scenario)
     env.reset(seed=0)
     a = np.ones(env.action_space.shape)
     _, _, _, _, info = env.step(a)
@@ -317,7 +319,7 @@ def test_projection_reports_clipped_power(scenario):
 
 
 def test_trading_fraction_actions(scenario):
-    env = EVChargingGridEnv(scenarios=scenario)
+    env = EVChargingGridEnv(preset="paper", scenarios=scenario)
     n_ch = env.n_chargers
     # midday: PV surplus at stations 0-2 (idle), station 3 charges EV 5 at 22 kW
     actions = np.zeros((N, n_ch + 4))
@@ -352,7 +354,7 @@ def test_info_voltages_match_independent_power_flows(scenario):
     reference = PandapowerAC(network)
     lin = LinDistFlow(network)
     for model in ("lindistflow", "ac"):
-        env = EVChargingGridEnv(scenarios=scenario, voltage_model=model)
+        env = EVChargingGridEnv(preset="paper", scenarios=scenario, voltage_model=model)
         day = run_day(env, random_actions(env, seed=5))
         for t in (0, 37, 72, 95):
             p, q = _bus_consumption(env, scenario, day["info"][t], t)
@@ -372,7 +374,7 @@ def test_info_voltages_match_independent_power_flows(scenario):
 def test_heavy_base_load_violates_and_beta_weights_cost():
     sc = hand_scenario(base=1.0)
     for beta in (0.0, 0.5, 1.0):
-        env = EVChargingGridEnv(scenarios=sc, beta=beta)
+        env = EVChargingGridEnv(preset="paper", scenarios=sc, beta=beta)
         env.reset(seed=0)
         _, _, _, _, info = env.step(np.zeros(env.action_space.shape))
         v = info["voltages"]
@@ -388,7 +390,7 @@ def test_same_seed_same_trajectory():
     days = [hand_scenario(f"d{i}", base=0.3 + 0.1 * i) for i in range(3)]
     runs = []
     for _ in range(2):
-        env = EVChargingGridEnv(scenarios=days, voltage_model="ac")
+        env = EVChargingGridEnv(preset="paper", scenarios=days, voltage_model="ac")
         runs.append(run_day(env, random_actions(env, seed=7), seed=123))
     a, b = runs
     for oa, ob in zip(a["obs"], b["obs"], strict=True):
@@ -396,7 +398,7 @@ def test_same_seed_same_trajectory():
     assert a["reward"] == b["reward"]
     assert [i["cost"] for i in a["info"]] == [i["cost"] for i in b["info"]]
     # and a reused env replays the same day identically after reset(seed)
-    env = EVChargingGridEnv(scenarios=days, voltage_model="ac")
+    env = EVChargingGridEnv(preset="paper", scenarios=days, voltage_model="ac")
     run_day(env, random_actions(env, seed=99), seed=5)
     c = run_day(env, random_actions(env, seed=7), seed=123)
     assert c["reward"] == a["reward"]
@@ -404,7 +406,7 @@ def test_same_seed_same_trajectory():
 
 def _make(scenario, model):
     def thunk():
-        return EVChargingGridEnv(scenarios=scenario, voltage_model=model)
+        return EVChargingGridEnv(preset="paper", scenarios=scenario, voltage_model=model)
 
     return thunk
 
@@ -412,7 +414,7 @@ def _make(scenario, model):
 def test_dummy_and_subproc_vec_env(scenario):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    actions = random_actions(EVChargingGridEnv(scenarios=scenario), seed=11, n=20)
+    actions = random_actions(EVChargingGridEnv(preset="paper", scenarios=scenario), seed=11, n=20)
     results = []
     for cls in (DummyVecEnv, SubprocVecEnv):
         venv = cls([_make(scenario, "lindistflow"), _make(scenario, "ac")])

@@ -46,7 +46,7 @@ def _square(x: int) -> dict:
 
 
 def test_failed_run_is_retried_once_then_reported(tmp_path):
-    config = _config(tmp_path, sacl={"cost_limit": -1.0})  # SACLagrangian refuses a negative limit
+    config = _config(tmp_path, sacl={"cost_limit": -1.0, "cost_limit_fraction": None})  # SACLagrangian refuses a negative limit
     out = tmp_path / "res"
     reproduce(ReproduceOptions(seeds=1, beta_sweep=False), out_dir=out, base_config=config)
     runs = pd.read_csv(out / "runs.csv")
