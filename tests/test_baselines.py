@@ -170,7 +170,7 @@ def test_oracle_solve_prints_nothing(capfd):
         "from evsafe.baselines.oracle_lp import oracle_problem_from_env, solve_oracle_day\n"
         "from evsafe.data import ScenarioSet\n"
         "from evsafe.envs.ev_charging_grid import EVChargingGridEnv\n"
-        "env = EVChargingGridEnv(scenarios=ScenarioSet.default(seed=0))\n"
+        "env = EVChargingGridEnv(scenarios=ScenarioSet.default(seed=0, preset='paper', n_days=5))\n"
         "env.reset(options={'split': 'test', 'day': 0})\n"
         "schedule = solve_oracle_day(env.scenario, oracle_problem_from_env(env))\n"
         "raise SystemExit(0 if schedule.status == 'optimal' else 3)\n"
