@@ -107,18 +107,19 @@ def test_oracle_bounds_and_replay(default_results):
         assert row["vvn"] == sched.ac_vvn and sched.ac_vvn_excess == 0 and sched.ac_vvn <= sched.ac_vvn_idle
 
 
-def test_uncontrolled_violates_rule_based_is_cheaper_oracle_is_safest(default_results):
-    """On the stressed preset uncontrolled charging violates; rule_based is cheaper but not safer:
+def test_uncontrolled_violates_rule_based_breaks_oracle_is_safest(default_results):
+    """On the stressed preset uncontrolled charging violates, and the rule-based heuristic breaks:
     it piles the residential EVs into the off-peak window (22:00-24:00), which violates more than
-    charging on arrival (measured on these 3 days: 607 vs 352 AC bus-steps); the AC-safe oracle
-    has none that the idle day does not force."""
+    charging on arrival, and its voltage back-off pushes charging into dearer hours (measured on
+    these 3 days: 607 vs 352 AC bus-steps, 4437.7 vs 3363.5 AUD; README Table I). The AC-safe
+    oracle has no violation (the idle days have none) and costs far less than both."""
     res, orc = default_results
     unc, rule, best = res["uncontrolled"].totals, res["rule_based"].totals, res["oracle"].totals
     assert unc["unfinished_kwh"] <= 0.01 * unc["bought_kwh"]
-    assert unc["vvn"] > 0
-    assert rule["cost_aud"] < unc["cost_aud"]
-    assert best["vvn"] < min(unc["vvn"], rule["vvn"])
+    assert 0 < unc["vvn"] < rule["vvn"]
+    assert unc["cost_aud"] < rule["cost_aud"]
     assert best["vvn"] == sum(s.ac_vvn_idle for s in orc.schedules) == 0
+    assert best["cost_aud"] < 0.5 * unc["cost_aud"]
 
 
 def test_oracle_reports_solver_failure(monkeypatch):
