@@ -15,7 +15,8 @@ the four targets of docs/calibration.md:
 Targets 1-2 are printed for the train days (where the presets were chosen) and the test days
 (where they are reported); 3-4 need one LP per day and run on the test days only. A scan of
 the base-load peak multiplier (idle AC violations per train day) shows where the 0.5-per-day
-limit falls. Runtime: about 6 minutes on one core (the stressed oracle dominates).
+limit falls. Runtime: about 2 minutes for ``stressed`` on an idle core (measured 2 min 3 s; the
+stressed oracle dominates), well under a minute for ``paper``.
 
 Usage::
 
