@@ -341,13 +341,10 @@ def evaluate_baseline(name: str, config, voltage_model: str | None = JUDGE_VOLTA
     ``progress=True`` shows a progress bar over the days on stderr (the oracle solves each
     day's LP inside that loop, so the bar covers its solves too).
     """
-    from evsafe.training.builders import build_scenarios, env_config
+    from evsafe.training.builders import build_scenarios, reference_env_config
 
-    # the reference policies act in the paper's action mapping, whatever the RL runs train on;
-    # every metric comes from the same physics, so their rows stay comparable
-    env_cfg = env_config(config, action_mode="power", action_granularity="charger", trading="agent")
     result = evaluate(baseline_policy(name), build_scenarios(config), voltage_model=voltage_model,
-                      record_steps=record_steps, progress=progress, config=env_cfg)
+                      record_steps=record_steps, progress=progress, config=reference_env_config(config))
     if out_dir is not None:
         result.write(out_dir, name=name)
     return result

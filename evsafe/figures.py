@@ -128,14 +128,13 @@ def plot_beta_sweep(runs: pd.DataFrame, path: Path) -> Path:
     """Fig. 4, second view: SACL's test-day VVN and VVA (exact AC, totals over the test days)
     against beta, mean over the runs at each beta, with the final multiplier lambda annotated."""
     sacl = runs[(runs["status"] == "ok") & (runs["algo"] == "sacl")]
-    by_beta = sacl.groupby("beta").agg(vvn=("vvn", "mean"), vva=("vva_pu", "mean"), n=("vvn", "size"),
-                                       lam=("final_lambda", "mean") if "final_lambda" in sacl else ("vvn", "size"))
+    by_beta = sacl.groupby("beta")[[c for c in ("vvn", "vva_pu", "final_lambda") if c in sacl]].mean()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.6))
     a1.plot(by_beta.index, by_beta["vvn"], "o-")
-    a2.plot(by_beta.index, by_beta["vva"], "o-", color="C1")
-    if "final_lambda" in sacl:
-        for b, row in by_beta.iterrows():
-            a1.annotate(f"lambda {row['lam']:.2g}", (b, row["vvn"]), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    a2.plot(by_beta.index, by_beta["vva_pu"], "o-", color="C1")
+    for b, row in by_beta.iterrows() if "final_lambda" in by_beta else ():
+        a1.annotate(f"lambda {row['final_lambda']:.2g}", (b, row["vvn"]), textcoords="offset points", xytext=(4, 6),
+                    fontsize=8)
     a1.set_xlabel("beta")
     a1.set_ylabel("VVN, test days (bus-steps, AC)")
     a2.set_xlabel("beta")

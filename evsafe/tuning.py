@@ -18,9 +18,8 @@ suggested parameters.
 
 from __future__ import annotations
 
-import json
-
 import csv
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path

@@ -30,11 +30,16 @@ from evsafe.data.aemo import load_aemo_prices
 from evsafe.data.assignment import assign_sessions
 from evsafe.data.battery import BatteryConfig
 from evsafe.data.elia import load_elia_solar
+from evsafe.data.presets import DEFAULT_PRESET, get_preset
 from evsafe.data.price_model import WholesalePriceModel
 from evsafe.data.resample import resample_power_kw, resample_price, steps_per_day
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
-from evsafe.data.session_model import RESIDENTIAL_COMMUTE_H, RawSessions, SessionModel, residential_sessions
-from evsafe.data.presets import DEFAULT_PRESET, get_preset
+from evsafe.data.session_model import (
+    RawSessions,
+    SessionModel,
+    home_before_midnight,
+    residential_sessions,
+)
 from evsafe.data.simbench_profiles import (
     SIMBENCH_DAYS,
     base_load_multiplier,
@@ -360,14 +365,14 @@ def _at_home(arrival_h: np.ndarray, stay_h: np.ndarray, demand_kwh: np.ndarray, 
     home = np.array([stations[k].session_profile == "residential" for k in station], dtype=bool)
     if not home.any():
         return arrival_h, stay_h, demand_kwh, station
-    evening = residential_sessions(RawSessions(arrival_h[home], stay_h[home], demand_kwh[home]))
-    back = arrival_h[home] + stay_h[home] + RESIDENTIAL_COMMUTE_H < 24.0  # the drivers home before midnight
+    work = RawSessions(arrival_h[home], stay_h[home], demand_kwh[home])
+    evening = residential_sessions(work)
+    back = np.flatnonzero(home)[home_before_midnight(work)]  # the rows residential_sessions kept, in order
+    arr, stay = arrival_h.copy(), stay_h.copy()
+    arr[back], stay[back] = evening.arrival_h, evening.stay_h
     keep = ~home
-    keep[np.flatnonzero(home)[back]] = True
-    arr, stay, dem = arrival_h.copy(), stay_h.copy(), demand_kwh.copy()
-    arr[np.flatnonzero(home)[back]] = evening.arrival_h
-    stay[np.flatnonzero(home)[back]] = evening.stay_h
-    return arr[keep], stay[keep], dem[keep], station[keep]
+    keep[back] = True
+    return arr[keep], stay[keep], demand_kwh[keep], station[keep]
 
 
 def _generated_sessions(model: SessionModel, rng: np.random.Generator, weekday: int,

@@ -64,11 +64,17 @@ def residential_sessions(workplace: RawSessions, commute_h: float = RESIDENTIAL_
         The evening sessions, in the order of ``workplace`` (arrival in [0, 24) h, stay
         ``24 - arrival`` h, demand unchanged).
     """
+    keep = home_before_midnight(workplace, commute_h)
+    home = workplace.arrival_h[keep] + workplace.stay_h[keep] + commute_h
+    return RawSessions(arrival_h=home, stay_h=24.0 - home, demand_kwh=workplace.demand_kwh[keep])
+
+
+def home_before_midnight(workplace: RawSessions, commute_h: float = RESIDENTIAL_COMMUTE_H) -> np.ndarray:
+    """Which drivers of ``workplace`` get home before midnight (``arrival + stay + commute_h < 24`` h),
+    i.e. which sessions :func:`residential_sessions` keeps; bool, shape ``(n,)``."""
     if not (np.isfinite(commute_h) and commute_h >= 0):
         raise ValueError(f"residential_sessions: commute_h must be finite and >= 0 hours, got {commute_h!r}")
-    home = workplace.arrival_h + workplace.stay_h + commute_h
-    keep = home < 24.0
-    return RawSessions(arrival_h=home[keep], stay_h=24.0 - home[keep], demand_kwh=workplace.demand_kwh[keep])
+    return workplace.arrival_h + workplace.stay_h + commute_h < 24.0
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,13 @@ def env_config(config: ExperimentConfig, **overrides: Any):
     return config.env.replace(preset=config.data.preset, **overrides)
 
 
+def reference_env_config(config: ExperimentConfig, **overrides: Any):
+    """:func:`env_config` in the paper's action mapping (per-charger power actions, one trading
+    action per station), the one the reference policies act in: they compute physical charger
+    powers, whatever mapping the RL runs train on; every metric comes from the same physics."""
+    return env_config(config, action_mode="power", action_granularity="charger", trading="agent", **overrides)
+
+
 def load_algorithm(cls: type, path: str | Path, **kwargs: Any):
     """``cls.load(path, device="cpu", **kwargs)`` without SB3's spurious n-step warning.
 

@@ -33,6 +33,8 @@ from typing import Any
 
 import yaml
 
+from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES
+
 
 #: Shared off-policy settings (the paper gives no hyperparameters; these are SB3's SAC defaults
 #: except a buffer of 20,000 steps, which holds every step of the default 200 training days
@@ -160,7 +162,7 @@ class DataConfig:
     sessions: str | None = None
     prices: str | None = None
     solar: str | None = None
-    preset: str = "stressed"
+    preset: str = DEFAULT_PRESET
     n_days: int | None = None
     split_seed: int = 0
     validation_days: int = 0
@@ -261,8 +263,6 @@ class ExperimentConfig:
         if not 0 <= self.train.energy_credit_aud_per_kwh < float("inf"):
             raise ValueError(f"train.energy_credit_aud_per_kwh must be a finite number >= 0, "
                              f"got {self.train.energy_credit_aud_per_kwh!r}")
-        from evsafe.data.presets import PRESET_NAMES
-
         if self.data.preset not in PRESET_NAMES:
             raise ValueError(f"data.preset must be one of {PRESET_NAMES}, got {self.data.preset!r}")
         n_days = self.data.n_days

@@ -34,7 +34,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from evsafe.training.builders import build_scenarios, env_config, load_algorithm, load_model  # noqa: F401 (re-exported)
+from evsafe.training.builders import (  # noqa: F401 (re-exported)
+    build_scenarios,
+    env_config,
+    load_algorithm,
+    load_model,
+    reference_env_config,
+)
 from evsafe.training.config import ExperimentConfig, algo_class, load_config, save_config
 
 #: Per-step ``info`` keys summed over an episode and written to ``episodes.csv`` / TensorBoard.
@@ -73,8 +79,8 @@ def uncontrolled_daily_cost(config: ExperimentConfig, scenarios) -> float:
     from evsafe.baselines import uncontrolled
     from evsafe.evaluation import evaluate
 
-    env_cfg = env_config(config, action_mode="power", action_granularity="charger", trading="agent")
-    days = evaluate(uncontrolled(), scenarios, split="train", voltage_model=env_cfg.voltage_model, config=env_cfg).days
+    days = evaluate(uncontrolled(), scenarios, split="train", voltage_model=None,  # the training model
+                    config=reference_env_config(config)).days
     return float(days["safety_cost"].mean())
 
 
