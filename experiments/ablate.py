@@ -37,6 +37,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "one_env": {"train": {"n_envs": 1}},
     "gamma_1": {"algos": {a: {"gamma": 1.0} for a in ("sac", "sacl", "ddpg")}},
     "lambda_network": {"algos": {"sacl": {"lambda_model": "network", "lambda_lr": 1.0e-4}}},
+    "lambda_lr_0.01": {"algos": {"sacl": {"lambda_lr": 0.01}}},
+    "lambda_init_10": {"algos": {"sacl": {"lambda_init": 10.0, "lambda_lr": 0.01}}},
+    "demos_oracle": {"train": {"demonstrations": "oracle"}},
+    "demos_oracle_lambda_lr_0.01": {"train": {"demonstrations": "oracle"}, "algos": {"sacl": {"lambda_lr": 0.01}}},
 }
 
 

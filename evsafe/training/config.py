@@ -215,6 +215,14 @@ class TrainConfig:
             stored in a battery); evaluation always scores the env's own eq. (13) cost. Default
             0.26 AUD/kWh: the shoulder TOU rate 0.2362 divided by a charging efficiency of about
             0.9, the price at which most demand is bought.
+        demonstrations: ``"none"`` or ``"oracle"``: warm-start the learner from the AC-safe
+            oracle's train-day schedules replayed in its action space
+            (:mod:`evsafe.algos.demonstrations`: replay buffer, behaviour cloning, critic warm-up);
+            needs ``env.action_mode: deadline_g2v``.
+        demo_bc_steps: behaviour-cloning gradient steps on the demonstrations (>= 0).
+        demo_critic_steps: critic warm-up gradient steps with the actor held fixed (>= 0).
+        demo_cache_dir: where the oracle's plans are cached (``None``: ``demonstration_cache``
+            beside the run folder, shared by the runs of one sweep).
     """
 
     episodes: int = 200
@@ -224,6 +232,10 @@ class TrainConfig:
     checkpoint_every_episodes: int = 10
     n_envs: int = 4
     energy_credit_aud_per_kwh: float = 0.26
+    demonstrations: str = "none"
+    demo_bc_steps: int = 2000
+    demo_critic_steps: int = 2000
+    demo_cache_dir: str | None = None
 
 
 def _default_env():
@@ -263,6 +275,18 @@ class ExperimentConfig:
         if not 0 <= self.train.energy_credit_aud_per_kwh < float("inf"):
             raise ValueError(f"train.energy_credit_aud_per_kwh must be a finite number >= 0, "
                              f"got {self.train.energy_credit_aud_per_kwh!r}")
+        from evsafe.algos.demonstrations import DEMONSTRATION_SOURCES
+
+        if self.train.demonstrations not in DEMONSTRATION_SOURCES:
+            raise ValueError(f"train.demonstrations must be one of {DEMONSTRATION_SOURCES}, "
+                             f"got {self.train.demonstrations!r}")
+        if self.train.demonstrations != "none" and self.env.action_mode != "deadline_g2v":
+            raise ValueError(f"train.demonstrations: {self.train.demonstrations!r} needs env.action_mode "
+                             f"'deadline_g2v', got {self.env.action_mode!r}")
+        for name in ("demo_bc_steps", "demo_critic_steps"):
+            value = getattr(self.train, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"train.{name} must be an integer >= 0, got {value!r}")
         if self.data.preset not in PRESET_NAMES:
             raise ValueError(f"data.preset must be one of {PRESET_NAMES}, got {self.data.preset!r}")
         n_days = self.data.n_days

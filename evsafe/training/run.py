@@ -324,7 +324,26 @@ def train(config: ExperimentConfig, run_dir: str | Path, progress_bar: bool = Fa
                         scenarios=scenarios)
     if config.algo == "sacl":
         _update_status(run_dir, cost_limit=float(model.cost_limit))
-    return _learn(model, config, scenarios, run_dir, target, progress_bar, reset=True)
+    warm_start = _demonstration_warm_start(config, scenarios, run_dir)
+    return _learn(model, config, scenarios, run_dir, target, progress_bar, reset=True, warm_start=warm_start)
+
+
+def _demonstration_warm_start(config: ExperimentConfig, scenarios, run_dir: Path) -> BaseCallback | None:
+    """The :class:`~evsafe.algos.demonstrations.DemonstrationWarmStart` of ``train.demonstrations``
+    (``None`` for ``"none"``); its report lands in ``run.json`` once training starts."""
+    if config.train.demonstrations == "none":
+        return None
+    from evsafe.algos.demonstrations import DemonstrationWarmStart, collect_demonstrations, oracle_plans
+
+    cache = config.train.demo_cache_dir or (run_dir.parent / "demonstration_cache")
+    demos = collect_demonstrations(make_env(config, scenarios), oracle_plans(config, scenarios, cache_dir=cache))
+
+    class _Recorded(DemonstrationWarmStart):
+        def _on_training_start(self) -> None:
+            super()._on_training_start()
+            _update_status(run_dir, demonstrations=config.train.demonstrations, **self.report)
+
+    return _Recorded(demos, config.train.demo_bc_steps, config.train.demo_critic_steps)
 
 
 def resume(run_dir: str | Path, progress_bar: bool = False) -> Path:
@@ -376,10 +395,13 @@ def _truncate_episodes(csv_path: Path, up_to: int) -> None:
 
 
 def _learn(model: BaseAlgorithm, config: ExperimentConfig, scenarios, run_dir: Path, target: int,
-           progress_bar: bool, reset: bool) -> Path:
+           progress_bar: bool, reset: bool, warm_start: BaseCallback | None = None) -> Path:
     remaining = target - model.num_timesteps
     if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=_callbacks(config, scenarios, run_dir),
+        callbacks = _callbacks(config, scenarios, run_dir)
+        if warm_start is not None:  # first, so the untrained-policy evaluation sees the warm start
+            callbacks = CallbackList([warm_start, *callbacks.callbacks])
+        model.learn(total_timesteps=remaining, callback=callbacks,
                     reset_num_timesteps=reset, progress_bar=progress_bar, tb_log_name="run")
     model.save(run_dir / "model.zip")
     _update_status(run_dir, completed_timesteps=model.num_timesteps, finished=True)
