@@ -30,6 +30,10 @@ per day, all summed from the env's ``info`` (so every policy is scored by the sa
     requested charger energy the env removed to keep eqs. (1)-(5) feasible, kWh.
 ``turned_away``
     EVs of the day that found no free charger (not controllable, reported for context).
+``filter_steps``, ``filter_shift_kwh``
+    with a safety filter (``safety_filter=``, :mod:`evsafe.safety`): the steps at which it changed
+    the requested charger powers, and the energy it moved, ``sum |requested - applied| dt`` (kWh);
+    0 without one.
 
 A policy can be an SB3 model (deterministic ``predict``), any callable ``obs -> action``, a
 precomputed action schedule (array ``(n_days, n_steps, n_actions)``), or a
@@ -55,7 +59,7 @@ import pandas as pd
 DAY_METRICS: tuple[str, ...] = (
     "cost_aud", "energy_cost_aud", "degradation_cost_aud", "unmet_penalty_aud", "unfinished_kwh",
     "vvn", "vva_pu", "vvn_lindistflow", "vva_lindistflow", "safety_cost", "reward_aud", "bought_kwh", "sold_kwh", "traded_kwh",
-    "pv_kwh", "pv_used_kwh", "clipped_kwh", "turned_away",
+    "pv_kwh", "pv_used_kwh", "clipped_kwh", "turned_away", "filter_steps", "filter_shift_kwh",
 )
 
 
@@ -193,7 +197,7 @@ def make_eval_env(scenarios: Any = None, voltage_model: str | None = JUDGE_VOLTA
 
 def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_model: str | None = JUDGE_VOLTAGE_MODEL,
              days: Sequence[int] | None = None, record_steps: bool = False, env: Any = None,
-             progress: bool = False, **env_kwargs: Any) -> EvaluationResult:
+             progress: bool = False, safety_filter: Any = None, **env_kwargs: Any) -> EvaluationResult:
     """Run ``policy`` over the days of ``split`` in order and collect the metrics.
 
     Args:
@@ -208,9 +212,27 @@ def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_mo
         env: an existing env to evaluate in (then ``scenarios``/``env_kwargs``/``voltage_model``
             are not used: the env's own voltage model judges).
         progress: show a progress bar over the days on stderr (off by default).
+        safety_filter: run the policy behind the voltage safety filter (:class:`evsafe.safety.SafetyFilter`):
+            ``True`` (default settings), a mapping of :class:`~evsafe.safety.SafetyFilterConfig`
+            fields or a config (used when its ``enabled`` is true); ``None`` / ``False``: none. An
+            ``env`` given here gets the filter for the evaluation only.
         **env_kwargs: :class:`~evsafe.envs.EVChargingGridConfig` fields.
     """
+    from evsafe.safety import SafetyFilter, filter_config
+
     env = env if env is not None else make_eval_env(scenarios, voltage_model, **env_kwargs)
+    flt = filter_config(safety_filter)
+    if flt is None:
+        return _evaluate(policy, env, split, days, record_steps, progress)
+    wrapped = SafetyFilter(env, flt)
+    try:
+        return _evaluate(policy, wrapped, split, days, record_steps, progress)
+    finally:
+        env.unwrapped.power_filter = None  # the filter was for this evaluation only
+
+
+def _evaluate(policy: Any, env: Any, split: str, days: Sequence[int] | None, record_steps: bool,
+              progress: bool) -> EvaluationResult:
     base = env.unwrapped
     all_days = base.scenarios.days(split)
     day_list = list(range(len(all_days))) if days is None else list(days)
@@ -252,6 +274,9 @@ def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_mo
             acc["pv_kwh"] += float(pv.sum()) * dt
             acc["pv_used_kwh"] += float(np.minimum(pv, np.maximum(info["ev_kw"], 0.0)).sum()) * dt
             acc["clipped_kwh"] += info["clipped_kw"] * dt
+            if "filter_active" in info:
+                acc["filter_steps"] += float(info["filter_active"])
+                acc["filter_shift_kwh"] += info["filter_shift_kw"] * dt
             if record_steps:
                 step_rows.append(_step_row(day, info, dt))
                 day_volts.append(np.asarray(info["voltages"], dtype=float))
@@ -289,10 +314,13 @@ def _step_row(day: int, info: dict[str, Any], dt: float) -> dict[str, Any]:
 # --- run folders and reference policies (used by the CLI and the sweep) ------------------------
 
 def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
-                 record_steps: bool = False, progress: bool = False) -> tuple[EvaluationResult, Path]:
-    """Evaluate the final model of a run folder on all its test days; writes the tables.
+                 record_steps: bool = False, progress: bool = False, days: str = "test") -> tuple[EvaluationResult, Path]:
+    """Evaluate the model of a run folder (``model.zip``, or the zip ``run`` names); writes the tables.
 
-    ``progress=True`` shows a progress bar over the days on stderr.
+    ``days="test"``: all test days of the run's scenario set (never its validation days);
+    ``"validation"``: the validation days carved from its train days (``data.validation_days >
+    0``), where hyperparameters are chosen. ``progress=True`` shows a progress bar over the days
+    on stderr.
     """
     from evsafe.training.builders import build_scenarios, env_config, load_model
     from evsafe.training.config import load_config
@@ -302,11 +330,17 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     if not (run_dir / "config.yaml").exists():
         raise ValueError(f"{run} is not an evsafe run folder (no config.yaml)")
     config = load_config(run_dir / "config.yaml")
+    if days not in ("test", "validation"):
+        raise ValueError(f"evaluate_run: days must be 'test' or 'validation', got {days!r}")
+    if days == "validation" and config.data.validation_days <= 0:
+        raise ValueError(f"evaluate_run: {run_dir} has no validation days (data.validation_days is "
+                         f"{config.data.validation_days})")
     model = load_model(path)
-    scenarios = build_scenarios(config)
+    scenarios = build_scenarios(config, carve=days == "validation")
     result = evaluate(model, scenarios, voltage_model=voltage_model, record_steps=record_steps,
                       progress=progress, config=env_config(config))
-    out = Path(out_dir) if out_dir is not None else run_dir / "evaluation" / result.voltage_model
+    default_out = run_dir / "evaluation" / ("validation" if days == "validation" else "") / result.voltage_model
+    out = Path(out_dir) if out_dir is not None else default_out
     result.write(out, name=config.algo)
     return result, out
 
@@ -335,16 +369,21 @@ def baseline_policy(name: str):
 
 
 def evaluate_baseline(name: str, config, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
-                      record_steps: bool = False, progress: bool = False) -> EvaluationResult:
+                      record_steps: bool = False, progress: bool = False,
+                      safety_filter: bool | None = None) -> EvaluationResult:
     """Evaluate a reference policy on the test days of ``config``'s scenarios; writes the tables.
 
     ``progress=True`` shows a progress bar over the days on stderr (the oracle solves each
-    day's LP inside that loop, so the bar covers its solves too).
+    day's LP inside that loop, so the bar covers its solves too). ``safety_filter`` as in
+    :func:`evaluate_run` (``None``: the config's ``safety_filter.enabled``); the policy's table
+    row is then named ``<name>+filter``.
     """
     from evsafe.training.builders import build_scenarios, reference_env_config
 
+    flt = run_filter_config(config, safety_filter)
     result = evaluate(baseline_policy(name), build_scenarios(config), voltage_model=voltage_model,
-                      record_steps=record_steps, progress=progress, config=reference_env_config(config))
+                      record_steps=record_steps, progress=progress, safety_filter=flt,
+                      config=reference_env_config(config))
     if out_dir is not None:
-        result.write(out_dir, name=name)
+        result.write(out_dir, name=name + ("+filter" if flt is not None else ""))
     return result

@@ -124,7 +124,7 @@ def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | Non
 
             shutil.rmtree(run_dir)
         train(config, run_dir)
-        result, _ = evaluate_run(run_dir)
+        result, _ = evaluate_run(run_dir, days="validation")
         totals = result.totals
         n_days = len(result.days)
         cost_limit = json.loads((run_dir / "run.json").read_text()).get("cost_limit")  # resolved d, per day

@@ -53,13 +53,14 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     config = with_overrides(
         ExperimentConfig(), algo=spec["algo"], seed=spec["seed"], episodes=spec["episodes"],
         env=variant.get("env"), data={"validation_days": VALIDATION_DAYS},
-        train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0, **variant.get("train", {})},
+        train={"eval_every_episodes": spec.get("eval_every", 0), "checkpoint_every_episodes": 0,
+               **variant.get("train", {})},
         algo_params={spec["algo"]: variant.get("algos", {}).get(spec["algo"], {})},
         source=f"variant {spec['variant']}")
     run_dir = Path(spec["out"]) / f"{spec['variant']}_{spec['algo']}_seed{spec['seed']}_{spec['episodes']}d"
     t0 = time.time()
     train_or_resume(config, run_dir)
-    result, _ = evaluate_run(run_dir)
+    result, _ = evaluate_run(run_dir, days="validation")
     tot = result.totals
     return {"variant": spec["variant"], "algo": spec["algo"], "seed": spec["seed"], "episodes": spec["episodes"],
             "cost_aud": round(float(tot["cost_aud"]), 2), "unfinished_kwh": round(float(tot["unfinished_kwh"]), 2),
@@ -107,6 +108,8 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=200)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", default="results/ablation")
+    p.add_argument("--eval-every", type=int, default=0,
+                   help="write learning_curve.csv on the validation days every this many training days (0: never)")
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -115,7 +118,8 @@ def main() -> None:
             print(row)
         if not args.variants:
             return
-    specs = [{"variant": v, "algo": a, "seed": int(s), "episodes": args.episodes, "out": str(out)}
+    specs = [{"variant": v, "algo": a, "seed": int(s), "episodes": args.episodes, "out": str(out),
+              "eval_every": args.eval_every}
              for v in args.variants.split(",") for a in args.algos.split(",") for s in args.seeds.split(",")]
     for spec in specs:
         if spec["variant"] not in VARIANTS:

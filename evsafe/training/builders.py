@@ -11,10 +11,11 @@ from typing import Any
 from evsafe.training.config import ExperimentConfig, algo_class, load_config
 
 
-def build_scenarios(config: ExperimentConfig):
+def build_scenarios(config: ExperimentConfig, carve: bool = True):
     """The :class:`evsafe.data.ScenarioSet` of a config: real files where given, else the
-    embedded default; with ``data.validation_days > 0`` the validation set carved from its
-    train days (``ScenarioSet.carve_validation``)."""
+    embedded default; with ``data.validation_days > 0`` (and ``carve``) the validation set carved
+    from its train days (``ScenarioSet.carve_validation``: its ``test`` split is the validation
+    days). ``carve=False`` gives the full set, whose test days a run is finally judged on."""
     from evsafe.data import ScenarioSet
 
     files = config.data.resolved_files()
@@ -29,7 +30,7 @@ def build_scenarios(config: ExperimentConfig):
         if config.data.n_days is not None:
             raise ValueError("data.n_days applies to the embedded default only, not to data files")
         scenarios = ScenarioSet.from_files(**files, **kwargs)
-    if config.data.validation_days > 0:
+    if carve and config.data.validation_days > 0:
         scenarios = scenarios.carve_validation(config.data.validation_days, seed=config.data.split_seed)
     return scenarios
 

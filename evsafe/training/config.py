@@ -11,6 +11,7 @@ An experiment file (see ``experiments/*.yaml``) has these top-level keys, each o
       sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit_fraction: 0.1}
       sac: {..., cost_penalty_mu: 10.0}
       ddpg: {..., action_noise_sigma: 0.1, cost_penalty_mu: 10.0}
+    safety_filter: {enabled: false, margin_pu: 1.0e-4, ...}  # evsafe.safety.SafetyFilterConfig
 
 What each algorithm is (class, built-in hyperparameters, env wrapper, action noise, who logs
 the cost) is one table, :data:`ALGO_TABLE`. Scenario data is set in ``data:`` only; the env
@@ -34,6 +35,7 @@ from typing import Any
 import yaml
 
 from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES
+from evsafe.safety.filter import SafetyFilterConfig
 
 
 #: Shared off-policy settings (the paper gives no hyperparameters; these are SB3's SAC defaults
@@ -194,6 +196,10 @@ class DataConfig:
         return files
 
 
+#: Which policy of a run ``model.zip`` holds (``train.select_model``).
+SELECT_MODELS = ("final", "validation")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Training budget, evaluation and checkpoint cadence.
@@ -223,6 +229,12 @@ class TrainConfig:
         demo_critic_steps: critic warm-up gradient steps with the actor held fixed (>= 0).
         demo_cache_dir: where the oracle's plans are cached (``None``: ``demonstration_cache``
             beside the run folder, shared by the runs of one sweep).
+        select_model: ``"final"``: ``model.zip`` is the policy at the end of training;
+            ``"validation"``: the policy of the learning-curve evaluation (every
+            ``eval_every_episodes``, on the validation days, so ``data.validation_days > 0``)
+            that scores best by the algorithm's own objective
+            (:func:`evsafe.training.run.selection_score`), the last one kept as
+            ``final_model.zip``.
     """
 
     episodes: int = 200
@@ -236,6 +248,7 @@ class TrainConfig:
     demo_bc_steps: int = 2000
     demo_critic_steps: int = 2000
     demo_cache_dir: str | None = None
+    select_model: str = "final"
 
 
 def _default_env():
@@ -254,6 +267,8 @@ class ExperimentConfig:
         env: the env configuration, built once (:data:`DEFAULT_ENV` over the paper's defaults).
         data, train: :class:`DataConfig`, :class:`TrainConfig`.
         algos: hyperparameters per algorithm (:data:`DEFAULT_ALGOS` with the file's overrides).
+        safety_filter: :class:`evsafe.safety.SafetyFilterConfig` (the ``safety_filter:`` section):
+            with ``enabled: true`` the run trains and is evaluated behind the voltage safety filter.
     """
 
     algo: str = "sacl"
@@ -263,6 +278,7 @@ class ExperimentConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     algos: Mapping[str, Mapping[str, Any]] = field(
         default_factory=lambda: copy.deepcopy(DEFAULT_ALGOS))
+    safety_filter: SafetyFilterConfig = field(default_factory=SafetyFilterConfig)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -283,6 +299,13 @@ class ExperimentConfig:
         if self.train.demonstrations != "none" and self.env.action_mode != "deadline_g2v":
             raise ValueError(f"train.demonstrations: {self.train.demonstrations!r} needs env.action_mode "
                              f"'deadline_g2v', got {self.env.action_mode!r}")
+        if self.train.select_model not in SELECT_MODELS:
+            raise ValueError(f"train.select_model must be one of {SELECT_MODELS}, got {self.train.select_model!r}")
+        if self.train.select_model == "validation" and (self.data.validation_days <= 0
+                                                        or self.train.eval_every_episodes <= 0):
+            raise ValueError("train.select_model: 'validation' needs data.validation_days > 0 and "
+                             f"train.eval_every_episodes > 0, got {self.data.validation_days} and "
+                             f"{self.train.eval_every_episodes}")
         for name in ("demo_bc_steps", "demo_critic_steps"):
             value = getattr(self.train, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
@@ -322,7 +345,8 @@ class ExperimentConfig:
         """Plain-data form (what ``config.yaml`` in a run folder holds)."""
         out = {"algo": self.algo, "seed": self.seed, "env": env_to_dict(self.env),
                "data": dataclasses.asdict(self.data), "train": dataclasses.asdict(self.train),
-               "algos": {k: copy.deepcopy(dict(v)) for k, v in self.algos.items()}}
+               "algos": {k: copy.deepcopy(dict(v)) for k, v in self.algos.items()},
+               "safety_filter": dataclasses.asdict(self.safety_filter)}
         return out
 
     def replace(self, **changes: Any) -> ExperimentConfig:
@@ -347,7 +371,8 @@ def with_overrides(config: ExperimentConfig, *, algo: str | None = None, seed: i
                    voltage_model: str | None = None, data_dir: str | None = None, preset: str | None = None,
                    algo_params: Mapping[str, Mapping[str, Any]] | None = None,
                    env: Mapping[str, Any] | None = None, data: Mapping[str, Any] | None = None,
-                   train: Mapping[str, Any] | None = None, source: str = "overrides") -> ExperimentConfig:
+                   train: Mapping[str, Any] | None = None, safety_filter: Mapping[str, Any] | None = None,
+                   source: str = "overrides") -> ExperimentConfig:
     """``config`` with the given settings changed (``None`` = keep), validated again.
 
     The one place where command-line, sweep, tuning and ablation overrides are applied:
@@ -377,6 +402,7 @@ def with_overrides(config: ExperimentConfig, *, algo: str | None = None, seed: i
     raw["env"].update(env or {})
     raw["data"].update(data or {})
     raw["train"].update(train or {})
+    raw["safety_filter"].update(safety_filter or {})
     return config_from_dict(raw, source=source)
 
 
@@ -487,6 +513,7 @@ def config_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Experime
             data=_typed(DataConfig, raw.get("data"), "data"),
             train=_typed(TrainConfig, raw.get("train"), "train"),
             algos=_merge_algos(algos),
+            safety_filter=_typed(SafetyFilterConfig, raw.get("safety_filter"), "safety_filter"),
         )
     except (ValueError, TypeError) as err:
         raise ValueError(f"{source}: {err}") from None

@@ -52,12 +52,18 @@ def make_env(config: ExperimentConfig, scenarios) -> gym.Env:
     ``Monitor``, with :class:`~evsafe.envs.EnergyCreditReward` when
     ``train.energy_credit_aud_per_kwh > 0`` and :class:`~evsafe.algos.CostPenaltyReward`
     (``algos.<algo>.cost_penalty_mu``) for the algorithms whose :data:`ALGO_TABLE` row says
-    ``penalised``."""
+    ``penalised``; behind the voltage safety filter (:class:`evsafe.safety.SafetyFilter`) when
+    ``safety_filter.enabled``."""
     from evsafe.algos import CostPenaltyReward
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
     from evsafe.envs.wrappers import EnergyCreditReward
 
-    env: gym.Env = Monitor(EVChargingGridEnv(config=config.env, scenarios=scenarios))
+    env: gym.Env = EVChargingGridEnv(config=config.env, scenarios=scenarios)
+    if config.safety_filter.enabled:
+        from evsafe.safety import SafetyFilter
+
+        env = SafetyFilter(env, config.safety_filter)
+    env = Monitor(env)
     if config.train.energy_credit_aud_per_kwh > 0:
         env = EnergyCreditReward(env, config.train.energy_credit_aud_per_kwh)
     if config.spec.penalised:
@@ -184,7 +190,8 @@ class LearningCurveCallback(BaseCallback):
     were dropped by :func:`resume` and are recomputed.
     """
 
-    def __init__(self, eval_env: gym.Env, days: Sequence[int], csv_path: Path, every: int, steps_per_day: int):
+    def __init__(self, eval_env: gym.Env, days: Sequence[int], csv_path: Path, every: int, steps_per_day: int,
+                 selector: Any = None, best_path: Path | None = None, best_score: Sequence[float] | None = None):
         super().__init__()
         self.eval_env = eval_env
         self.days = list(days)
@@ -193,6 +200,11 @@ class LearningCurveCallback(BaseCallback):
         self.steps_per_day = steps_per_day
         self._next = 0
         self._last_row_steps: int | None = None  # timesteps of the last row this callback wrote
+        #: model selection (``train.select_model: validation``): ``selector(totals)`` -> score,
+        #: lower is better; the best policy so far is saved to ``best_path``
+        self.selector, self.best_path = selector, best_path
+        self.best_score: tuple[float, ...] | None = tuple(best_score) if best_score is not None else None
+        self.best_timesteps: int | None = None
 
     def _on_training_start(self) -> None:
         if not self.csv_path.exists():
@@ -221,6 +233,12 @@ class LearningCurveCallback(BaseCallback):
         self._last_row_steps = self.num_timesteps
         for key in LEARNING_CURVE_COLUMNS[2:]:
             self.logger.record(f"eval/{key}", row[key])
+        if self.selector is not None and self.best_path is not None:
+            score = tuple(float(x) for x in self.selector(totals))
+            if self.best_score is None or score < self.best_score:
+                self.best_score, self.best_timesteps = score, self.num_timesteps
+                self.model.save(self.best_path)
+                _update_status(self.best_path.parent, selected_timesteps=self.num_timesteps, selection_score=list(score))
 
 
 class CheckpointWithBuffer(BaseCallback):
@@ -292,7 +310,26 @@ def total_timesteps(config: ExperimentConfig, scenarios) -> int:
     return int(config.train.episodes * scenarios.days("train")[0].n_steps)
 
 
-def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path) -> CallbackList:
+def selection_score(config: ExperimentConfig, totals: Any, n_days: int, cost_limit: float | None) -> tuple[float, float]:
+    """Score of one evaluated policy for ``train.select_model: validation`` (lower is better),
+    by the algorithm's own objective on the evaluation days (``totals``: their sums, AUD and
+    eq. (16) cost units):
+
+    * ``sacl`` (constrained, ``cost_limit`` ``d`` per day): the cheapest policy whose mean daily
+      safety cost is at most ``d``, ``(0, cost_aud)``; a policy above it scores ``(1,
+      safety_cost)``, so a feasible one always wins and, with none, the safest;
+    * ``sac`` / ``ddpg`` (penalised): their training objective, ``(0, cost_aud + mu *
+      safety_cost)`` with ``mu = cost_penalty_mu`` (AUD per cost unit).
+    """
+    cost, safety = float(totals["cost_aud"]), float(totals["safety_cost"])
+    if config.spec.penalised:
+        return 0.0, cost + float(config.algo_params()["cost_penalty_mu"]) * safety
+    if cost_limit is None:
+        raise ValueError("selection_score: a constrained algorithm needs its cost_limit")
+    return (0.0, cost) if safety / n_days <= cost_limit else (1.0, safety)
+
+
+def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAlgorithm | None = None) -> CallbackList:
     steps_per_day = scenarios.days("train")[0].n_steps
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback(run_dir / "episodes.csv", log_cost=not config.spec.logs_cost)]
     if config.train.eval_every_episodes > 0:
@@ -301,8 +338,20 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path) -> CallbackLi
         from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
         eval_env = EVChargingGridEnv(config=config.env, scenarios=scenarios)
+        if config.safety_filter.enabled:  # the held-out days see the system the run trains: policy + filter
+            from evsafe.safety import SafetyFilter
+
+            eval_env = SafetyFilter(eval_env, config.safety_filter)
+        selection: dict[str, Any] = {}
+        if config.train.select_model == "validation":
+            cost_limit = getattr(model, "cost_limit", None)
+            status = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
+            selection = dict(selector=lambda totals: selection_score(config, totals, n_eval, cost_limit),
+                             best_path=run_dir / "best_model.zip",
+                             best_score=status.get("selection_score") if (run_dir / "best_model.zip").exists() else None)
         callbacks.append(LearningCurveCallback(eval_env, range(n_eval), run_dir / "learning_curve.csv",
-                                               config.train.eval_every_episodes * steps_per_day, steps_per_day))
+                                               config.train.eval_every_episodes * steps_per_day, steps_per_day,
+                                               **selection))
     if config.train.checkpoint_every_episodes > 0:
         callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day))
     return CallbackList(callbacks)
@@ -398,11 +447,15 @@ def _learn(model: BaseAlgorithm, config: ExperimentConfig, scenarios, run_dir: P
            progress_bar: bool, reset: bool, warm_start: BaseCallback | None = None) -> Path:
     remaining = target - model.num_timesteps
     if remaining > 0:
-        callbacks = _callbacks(config, scenarios, run_dir)
+        callbacks = _callbacks(config, scenarios, run_dir, model)
         if warm_start is not None:  # first, so the untrained-policy evaluation sees the warm start
             callbacks = CallbackList([warm_start, *callbacks.callbacks])
         model.learn(total_timesteps=remaining, callback=callbacks,
                     reset_num_timesteps=reset, progress_bar=progress_bar, tb_log_name="run")
-    model.save(run_dir / "model.zip")
+    if config.train.select_model == "validation" and (run_dir / "best_model.zip").exists():
+        model.save(run_dir / "final_model.zip")
+        shutil.copyfile(run_dir / "best_model.zip", run_dir / "model.zip")
+    else:
+        model.save(run_dir / "model.zip")
     _update_status(run_dir, completed_timesteps=model.num_timesteps, finished=True)
     return run_dir
