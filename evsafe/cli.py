@@ -1,17 +1,21 @@
 """The ``evsafe`` command line.
 
     evsafe train --algo sacl|sac|ddpg [--config FILE] [--seed N] [--timesteps N | --episodes N] [--preset P]
-                 [--beta B] [--voltage-model lindistflow|ac] [--data-dir DIR] [--out DIR] [--resume RUN_DIR]
-    evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--out DIR] [--no-progress]
+                 [--beta B] [--voltage-model lindistflow|ac] [--safety-filter] [--data-dir DIR] [--out DIR]
+                 [--resume RUN_DIR]
+    evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--safety-filter | --no-safety-filter] [--out DIR] [--no-progress]
     evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P]
-                    [--voltage-model ...] [--data-dir DIR] [--out DIR] [--no-progress]
+                    [--voltage-model ...] [--safety-filter] [--data-dir DIR] [--out DIR] [--no-progress]
     evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed] [--workers N] [--backend local|ray] [--out DIR]
+                     [--no-safety-filter] [--filtered-training-seeds N]
     evsafe tune --algo sacl|sac|ddpg [--trials N] [--budget DAYS] [--seed N] [--config FILE] [--out DIR]
 
 ``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
 ``evaluate`` / ``baseline`` changes it) with LinDistFlow's VVN / VVA beside. ``--preset`` picks the
 scenario preset (``stressed``, the default, or ``paper``; evsafe.data.presets).
-``train``, ``evaluate``, ``baseline`` and ``reproduce`` show a progress bar on stderr (``--no-progress`` hides
+``--safety-filter`` puts the voltage safety filter (evsafe.safety, docs/safety.md) between the policy
+and the grid, with the config's ``safety_filter:`` settings: in training (``train``), at evaluation
+(``evaluate``: default as the run trained; ``baseline``). ``train``, ``evaluate``, ``baseline`` and ``reproduce`` show a progress bar on stderr (``--no-progress`` hides
 it); the tables go to stdout.
 
 Every bad input (missing file, unknown algorithm, invalid config, a folder that is not a
@@ -52,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--beta", type=float, help="VVN/VVA trade-off weight of the safety cost, in [0, 1]")
     p.add_argument("--voltage-model", dest="train_voltage_model", choices=TRAINING_VOLTAGE_MODELS,
                    help="voltage model used in training")
+    p.add_argument("--safety-filter", action=argparse.BooleanOptionalAction, default=None,
+                   help="train behind the voltage safety filter (config's safety_filter settings; default: "
+                        "the config's safety_filter.enabled)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -59,7 +66,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("model", help="a run folder (with model.zip) or a model .zip beside its config.yaml")
     p.add_argument("--voltage-model", choices=VOLTAGE_MODELS, default="ac",
                    help="voltage model that judges safety (default: ac; LinDistFlow columns are reported beside)")
-    p.add_argument("--out", help="folder for the CSV and markdown tables (default: RUN_DIR/evaluation/<model>)")
+    p.add_argument("--safety-filter", action=argparse.BooleanOptionalAction, default=None,
+                   help="evaluate behind the voltage safety filter (the run's safety_filter settings); default: "
+                        "as the run trained")
+    p.add_argument("--out", help="folder for the CSV and markdown tables (default: RUN_DIR/evaluation/<model>, "
+                                 "<model>_filter when filtered)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar over the test days")
 
     p = sub.add_parser("baseline", help="evaluate a reference policy on the test days")
@@ -67,6 +78,9 @@ def _parser() -> argparse.ArgumentParser:
     _add_common(p)
     p.add_argument("--voltage-model", choices=VOLTAGE_MODELS, default="ac",
                    help="voltage model that judges safety (default: ac; LinDistFlow columns are reported beside)")
+    p.add_argument("--safety-filter", action=argparse.BooleanOptionalAction, default=None,
+                   help="run the policy behind the voltage safety filter (config's safety_filter settings; "
+                        "default: the config's safety_filter.enabled)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar over the test days")
 
     p = sub.add_parser("reproduce", help="the Table I sweep: SACL, SAC, DDPG over seeds plus the reference policies")
@@ -80,6 +94,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="Ray cluster address (ray backend); default starts a local Ray")
     p.add_argument("--episodes", type=int, help="override the training episodes of every run")
     p.add_argument("--no-beta-sweep", action="store_true", help="skip the beta in {0, 0.5, 1} sweep (Fig. 4)")
+    p.add_argument("--no-safety-filter", action="store_true",
+                   help="skip the +filter rows (every learner, uncontrolled and rule_based behind the safety filter)")
+    p.add_argument("--filtered-training-seeds", type=int,
+                   help="seeds of SACL and SAC also trained behind the safety filter (Fig. 6); default 1, 0 skips")
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
     _add_preset(p)
     p.add_argument("--out", default="results", help="results folder (default: ./results)")
@@ -113,7 +131,9 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
         config, algo=getattr(args, "algo", None), seed=getattr(args, "seed", None),
         timesteps=getattr(args, "timesteps", None), episodes=getattr(args, "episodes", None),
         beta=getattr(args, "beta", None), voltage_model=getattr(args, "train_voltage_model", None),
-        data_dir=getattr(args, "data_dir", None), preset=getattr(args, "preset", None), source=args.config or "command line")
+        data_dir=getattr(args, "data_dir", None), preset=getattr(args, "preset", None),
+        safety_filter=({} if getattr(args, "safety_filter", None) is None else {"enabled": bool(args.safety_filter)}),
+        source=args.config or "command line")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -140,7 +160,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from evsafe.evaluation import evaluate_run
 
     _, out = evaluate_run(args.model, voltage_model=args.voltage_model, out_dir=args.out,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, safety_filter=args.safety_filter)
     print((out / "table.md").read_text().rstrip())
     print(f"tables written to {out}")
     return 0
@@ -150,9 +170,11 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
     from evsafe.evaluation import evaluate_baseline
 
     config = _config(args)
-    out = Path(args.out) if args.out else Path("results") / "baselines" / args.policy
+    filtered = args.safety_filter if args.safety_filter is not None else config.safety_filter.enabled
+    name = args.policy + ("+filter" if filtered else "")
+    out = Path(args.out) if args.out else Path("results") / "baselines" / name
     evaluate_baseline(args.policy, config, voltage_model=args.voltage_model, out_dir=out,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, safety_filter=filtered)
     print((out / "table.md").read_text().rstrip())
     print(f"tables written to {out}")
     return 0
@@ -167,7 +189,8 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     options = ReproduceOptions(
         quick=args.quick, seeds=args.seeds, backend=args.backend, address=args.address,
         episodes=args.episodes, beta_sweep=not args.no_beta_sweep, data_dir=args.data_dir, preset=args.preset,
-        progress=not args.no_progress, **workers,
+        progress=not args.no_progress, safety_filter=not args.no_safety_filter,
+        filtered_training_seeds=args.filtered_training_seeds, **workers,
     )
     table = reproduce(options, out_dir=Path(args.out), base_config=base)
     print(table)

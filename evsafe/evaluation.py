@@ -314,13 +314,17 @@ def _step_row(day: int, info: dict[str, Any], dt: float) -> dict[str, Any]:
 # --- run folders and reference policies (used by the CLI and the sweep) ------------------------
 
 def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
-                 record_steps: bool = False, progress: bool = False, days: str = "test") -> tuple[EvaluationResult, Path]:
+                 record_steps: bool = False, progress: bool = False, days: str = "test",
+                 safety_filter: bool | None = None) -> tuple[EvaluationResult, Path]:
     """Evaluate the model of a run folder (``model.zip``, or the zip ``run`` names); writes the tables.
 
     ``days="test"``: all test days of the run's scenario set (never its validation days);
     ``"validation"``: the validation days carved from its train days (``data.validation_days >
     0``), where hyperparameters are chosen. ``progress=True`` shows a progress bar over the days
-    on stderr.
+    on stderr. ``safety_filter``: ``None`` (default) evaluates as the run trained (behind the
+    voltage safety filter when its config's ``safety_filter.enabled``); ``True`` behind the filter
+    (the run's ``safety_filter`` settings); ``False`` without it. Filtered, the default folder's last
+    part gets ``_filter`` appended (``evaluation/ac_filter``) and the table row is ``<algo>+filter``.
     """
     from evsafe.training.builders import build_scenarios, env_config, load_model
     from evsafe.training.config import load_config
@@ -337,12 +341,25 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
                          f"{config.data.validation_days})")
     model = load_model(path)
     scenarios = build_scenarios(config, carve=days == "validation")
+    flt = run_filter_config(config, safety_filter)
     result = evaluate(model, scenarios, voltage_model=voltage_model, record_steps=record_steps,
-                      progress=progress, config=env_config(config))
-    default_out = run_dir / "evaluation" / ("validation" if days == "validation" else "") / result.voltage_model
+                      progress=progress, safety_filter=flt, config=env_config(config))
+    suffix = "_filter" if flt is not None else ""
+    default_out = run_dir / "evaluation" / ("validation" if days == "validation" else "") / f"{result.voltage_model}{suffix}"
     out = Path(out_dir) if out_dir is not None else default_out
-    result.write(out, name=config.algo)
+    result.write(out, name=config.algo + ("+filter" if flt is not None else ""))
     return result, out
+
+
+def run_filter_config(config, safety_filter: bool | None):
+    """The safety filter an evaluation of ``config`` uses (a :class:`~evsafe.safety.SafetyFilterConfig`
+    or ``None``): ``None`` -> the config's own (if ``enabled``), ``True`` -> the config's settings
+    enabled, ``False`` -> none."""
+    if safety_filter is None:
+        return config.safety_filter if config.safety_filter.enabled else None
+    if safety_filter:
+        return config.safety_filter.replace(enabled=True)
+    return None
 
 
 #: Names :func:`baseline_policy` accepts (``oracle``: AC-safe; ``oracle_lindistflow``: the

@@ -8,6 +8,9 @@
 * ``fig5_learning_curves.png`` (not in the paper): held-out-day cost (AUD) and VVN against
   training day per algorithm, mean and ± one std band over seeds (each run's
   ``learning_curve.csv``), with the reference policies (rule_based, oracle, ...) as lines.
+* ``fig6_training_violations.png`` (not in the paper): AC voltage violations per training day
+  (bus-steps, ``episodes.csv``'s ``vvn``, under the run's training voltage model) of the SACL / SAC
+  runs trained behind the voltage safety filter next to the unfiltered runs of the same seeds.
 * ``fig4_vva_histogram.png`` (paper Fig. 4): histogram of the voltage-violation amounts
   (``max(0, v - V_upper) + max(0, V_lower - v)`` of each violating bus-step, p.u.) on the
   test days for SACL trained with beta in {0, 0.5, 1}; ``fig4_beta_sweep.png``: SACL's test-day
@@ -42,12 +45,22 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([head, (c[n:] - c[:-n]) / n])
 
 
+def plain_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """The runs of ``runs`` not trained behind the safety filter (all of them when ``runs.csv``
+    predates the ``safety_filter`` column)."""
+    if not len(runs) or "safety_filter" not in runs:
+        return runs
+    return runs[~runs["safety_filter"].fillna(False).astype(bool)]
+
+
 def convergence_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str, np.ndarray]:
-    """Per algorithm: episode rewards, shape ``(n_seeds, n_episodes)`` (runs at ``beta`` that finished).
+    """Per algorithm: episode rewards, shape ``(n_seeds, n_episodes)`` (runs at ``beta`` that finished,
+    not trained behind the safety filter).
 
     ``runs["run_dir"]`` is relative to ``root`` (the results folder).
     """
     curves: dict[str, np.ndarray] = {}
+    runs = plain_runs(runs)
     ok = runs[(runs["status"] == "ok") & np.isclose(runs["beta"], beta)]
     for algo, group in ok.groupby("algo", sort=False):
         rewards = [pd.read_csv(Path(root) / d / "episodes.csv")["reward_aud"].to_numpy() for d in group["run_dir"]]
@@ -148,8 +161,10 @@ def plot_beta_sweep(runs: pd.DataFrame, path: Path) -> Path:
 
 def learning_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str, pd.DataFrame]:
     """Per algorithm: the ``learning_curve.csv`` rows of its finished runs at ``beta``, stacked,
-    with a ``seed`` column (runs without the file, e.g. ``eval_every_episodes: 0``, are left out)."""
+    with a ``seed`` column (runs without the file, e.g. ``eval_every_episodes: 0``, and runs trained
+    behind the safety filter are left out)."""
     out: dict[str, pd.DataFrame] = {}
+    runs = plain_runs(runs)
     ok = runs[(runs["status"] == "ok") & np.isclose(runs["beta"], beta)] if len(runs) else runs
     for algo, group in ok.groupby("algo", sort=False):
         frames = []
@@ -185,20 +200,73 @@ def plot_learning_curves(curves: dict[str, pd.DataFrame], references: dict[str, 
     return path
 
 
+def training_violations(runs: pd.DataFrame, root: Path) -> dict[str, np.ndarray]:
+    """Per run label (``"sacl"``, ``"sacl+filter"``, ...): AC violations (bus-steps) per training
+    day of each finished run, ``(n_runs, n_days)`` (``episodes.csv``'s ``vvn``)."""
+    out: dict[str, list[np.ndarray]] = {}
+    ok = runs[runs["status"] == "ok"] if len(runs) else runs
+    for _, r in ok.iterrows():
+        path = Path(root) / r["run_dir"] / "episodes.csv"
+        if not path.exists():
+            continue
+        label = str(r["algo"]) + ("+filter" if bool(r.get("safety_filter", False)) else "")
+        out.setdefault(label, []).append(pd.read_csv(path)["vvn"].to_numpy(dtype=float))
+    return {k: np.stack([x[:min(len(y) for y in v)] for x in v]) for k, v in out.items()}
+
+
+def plot_training_violations(curves: dict[str, np.ndarray], path: Path, smooth: int = 5) -> Path:
+    """Fig. 6: violations per training day, with and without the safety filter, mean over runs."""
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    algos = sorted({k.split("+")[0] for k in curves})
+    for i, algo in enumerate(algos):
+        for label, style in ((algo, "-"), (algo + "+filter", "--")):
+            if label not in curves:
+                continue
+            c = curves[label]
+            sm = _moving_average(c.mean(axis=0), smooth)
+            name = ALGO_LABELS.get(algo, algo) + (" + safety filter" if label.endswith("+filter") else "")
+            ax.plot(np.arange(1, sm.size + 1), sm, style, color=f"C{i}",
+                    label=f"{name} ({len(c)} run{'s' if len(c) > 1 else ''}, {c.sum(axis=1).mean():.0f} in total)")
+    ax.set_xlabel("training day")
+    ax.set_ylabel(f"voltage violations per day (bus-steps, moving average of {smooth})")
+    ax.set_title("Violations during training, with and without the safety filter")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def make_figures(out_dir: str | Path, runs: pd.DataFrame, config,
                  references: dict[str, pd.Series] | None = None) -> dict[str, str]:
-    """Draw the three figures into ``out_dir`` from the finished runs of a sweep.
+    """Draw the figures into ``out_dir`` from the finished runs of a sweep.
 
     Returns ``{figure file: "written" or the reason it could not be drawn}``; a figure whose
     runs all failed is reported, not silently skipped. ``references``: Table I totals of the
-    reference policies (name -> totals), drawn as lines in Fig. 5.
+    reference policies (name -> totals), drawn as lines in Fig. 5. Runs trained behind the safety
+    filter (``runs["safety_filter"]``) appear only in Fig. 6.
     """
     from evsafe.training.builders import env_config
 
     out = Path(out_dir)
+    report: dict[str, str] = {}
+    filtered = runs["safety_filter"].fillna(False).astype(bool) if len(runs) and "safety_filter" in runs else None
+    if filtered is not None and filtered.any():
+        seeds = set(runs.loc[filtered, "seed"])
+        both = runs[runs["algo"].isin(set(runs.loc[filtered, "algo"])) & runs["seed"].isin(seeds)
+                    & np.isclose(runs["beta"], float(config.env.beta))]
+        curves = training_violations(both, out)
+        if any(k.endswith("+filter") for k in curves):
+            plot_training_violations(curves, out / "fig6_training_violations.png")
+            report["fig6_training_violations.png"] = "written"
+        else:
+            report["fig6_training_violations.png"] = "no run trained behind the safety filter finished"
+        runs = runs[~filtered]
+    else:
+        report["fig6_training_violations.png"] = "no run trained behind the safety filter (filtered_training_seeds 0)"
     env_cfg = env_config(config)
     beta = float(env_cfg.beta)
-    report: dict[str, str] = {}
     ok = runs[runs["status"] == "ok"] if len(runs) else runs
     if len(ok):
         plot_reward_convergence(runs, beta, out / "fig2_reward_convergence.png")

@@ -7,17 +7,29 @@ its spec: same spec, same numbers). A backend maps :func:`run_one` over the spec
 (see :mod:`evsafe.sweep`). A run that raises is retried once; if it fails again its row is
 kept in the results with ``status="failed"`` and the error, never silently dropped.
 
+Behind the voltage safety filter (:mod:`evsafe.safety`, ``ReproduceOptions.safety_filter``, on by
+default): every learner run is also evaluated behind the filter (rows ``sacl+filter``, ``sac+filter``,
+``ddpg+filter``: the same trained models), and so are ``uncontrolled`` and ``rule_based``
+(``uncontrolled+filter``, ``rule_based+filter``); ``filter_cost_aud`` is each filtered row's cost
+minus its unfiltered row's. ``filtered_training_seeds`` (default 1) seeds of SACL and SAC are also
+trained behind the filter (rows ``sacl+filter (filtered training)``, ...; Fig. 6 compares their
+violations during training with the unfiltered runs'). ``vvn_idle_safe`` counts the AC violations on
+the test days on which every charger idle is AC-safe (where a filter can be fully safe).
+
 Outputs in ``out_dir``::
 
-    table1.csv / table1.md       one row per policy (sacl, sac, ddpg, uncontrolled, rule_based, mpc, oracle,
-                                 oracle_unconstrained); VVN / VVA judged under exact AC, LinDistFlow's beside
-    runs.csv                     one row per training run (algo, seed, beta, run_dir relative to
-                                 out_dir, test-day metrics, status, error; for sacl the resolved
-                                 cost_limit and the final_lambda)
-    runs/<algo>_seed<k>_beta<b>/ each run's folder (model, TensorBoard logs, episodes.csv, evaluation)
-    baselines/<policy>/          the reference policies' evaluation tables
+    table1.csv / table1.md       one row per policy (sacl, sacl+filter, sac, ..., uncontrolled, uncontrolled+filter,
+                                 rule_based, rule_based+filter, mpc, oracle, oracle_unconstrained, the filtered-
+                                 training rows); VVN / VVA judged under exact AC, LinDistFlow's beside
+    runs.csv                     one row per training run (algo, seed, beta, safety_filter (trained behind it),
+                                 run_dir relative to out_dir, test-day metrics, the same behind the filter
+                                 (``<metric>_filtered``), status, error; for sacl the resolved cost_limit and
+                                 the final_lambda)
+    runs/<algo>_seed<k>_beta<b>[_filter]/ each run's folder (model, TensorBoard logs, episodes.csv,
+                                 evaluation/ac, evaluation/ac_filter)
+    baselines/<policy>[+filter]/ the reference policies' evaluation tables
     fig2_reward_convergence.png, fig3_station_power.png, fig4_vva_histogram.png, fig4_beta_sweep.png,
-    fig5_learning_curves.png
+    fig5_learning_curves.png, fig6_training_violations.png
 """
 
 from __future__ import annotations
@@ -42,6 +54,15 @@ TABLE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu",
 REFERENCE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based", "mpc", "oracle", "oracle_unconstrained")
 POLICY_ORDER: tuple[str, ...] = (*ALGOS, *REFERENCE_POLICIES)
 BETA_SWEEP: tuple[float, ...] = (0.0, 0.5, 1.0)
+#: The reference policies also evaluated behind the safety filter (the others plan their own limits).
+FILTERED_REFERENCE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based")
+#: The algorithms also trained behind the safety filter (``filtered_training_seeds`` seeds each).
+FILTERED_TRAINING_ALGOS: tuple[str, ...] = ("sacl", "sac")
+#: Default ``filtered_training_seeds``: one filtered training run per algorithm of
+#: :data:`FILTERED_TRAINING_ALGOS` (seed 0), enough for Fig. 6 at a sixth of the default sweep's runs.
+FILTERED_TRAINING_SEEDS = 1
+#: Suffix of a policy's row behind the safety filter.
+FILTER_SUFFIX = "+filter"
 
 #: ``--quick``: what changes from the built-in full configuration (experiments/table1.yaml)
 #: so the sweep finishes in minutes on a laptop (same method, smaller budget):
@@ -78,6 +99,10 @@ class ReproduceOptions:
         data_dir: real-data folder (``None``: embedded default scenarios).
         preset: scenario preset (``None``: the config's, by default ``"stressed"``).
         progress: show a bar of finished training runs on stderr (local backend).
+        safety_filter: also evaluate every learner run, ``uncontrolled`` and ``rule_based`` behind
+            the voltage safety filter (the config's ``safety_filter`` settings) for the ``+filter`` rows.
+        filtered_training_seeds: seeds of SACL and SAC also trained behind the filter (``None``:
+            :data:`FILTERED_TRAINING_SEEDS`; 0: none, then Fig. 6 is not drawn).
     """
 
     quick: bool = False
@@ -90,39 +115,53 @@ class ReproduceOptions:
     data_dir: str | None = None
     preset: str | None = None
     progress: bool = False
+    safety_filter: bool = True
+    filtered_training_seeds: int | None = None
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One training run of the sweep (picklable, sent to workers as plain data)."""
+    """One training run of the sweep (picklable, sent to workers as plain data).
+
+    ``safety_filter``: trained (and evaluated) behind the voltage safety filter;
+    ``evaluate_filtered``: an unfiltered run is also evaluated behind it (the ``+filter`` rows)."""
 
     algo: str
     seed: int
     beta: float
     config: dict[str, Any] = field(compare=False)
     run_dir: str = field(compare=False, default="")
+    safety_filter: bool = False
+    evaluate_filtered: bool = field(compare=False, default=False)
 
     @property
     def name(self) -> str:
-        return run_name(self.algo, self.seed, self.beta)
+        return run_name(self.algo, self.seed, self.beta, self.safety_filter)
 
 
-def run_name(algo: str, seed: int, beta: float) -> str:
-    """Folder name of a training run of the sweep, e.g. ``sacl_seed0_beta0.5``."""
-    return f"{algo}_seed{seed}_beta{beta:g}"
+def run_name(algo: str, seed: int, beta: float, safety_filter: bool = False) -> str:
+    """Folder name of a training run of the sweep, e.g. ``sacl_seed0_beta0.5`` (``..._filter``
+    when trained behind the safety filter)."""
+    return f"{algo}_seed{seed}_beta{beta:g}" + ("_filter" if safety_filter else "")
 
 
-def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir: Path) -> list[RunSpec]:
-    """Training runs of the sweep, in a fixed order: algos x seeds at the base beta, then the beta sweep."""
+def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir: Path,
+                filtered_training_seeds: int = 0, evaluate_filtered: bool = False) -> list[RunSpec]:
+    """Training runs of the sweep, in a fixed order: algos x seeds at the base beta, then the beta
+    sweep, then :data:`FILTERED_TRAINING_ALGOS` x ``filtered_training_seeds`` behind the filter."""
     base_beta = float(base.env.beta)
-    wanted: list[tuple[str, int, float]] = [(a, s, base_beta) for a in ALGOS for s in range(n_seeds)]
+    wanted: list[tuple[str, int, float, bool]] = [(a, s, base_beta, False) for a in ALGOS for s in range(n_seeds)]
     if beta_sweep:
-        wanted += [("sacl", 0, b) for b in BETA_SWEEP if not math.isclose(b, base_beta)]
+        wanted += [("sacl", 0, b, False) for b in BETA_SWEEP if not math.isclose(b, base_beta)]
+    wanted += [(a, s, base_beta, True) for a in FILTERED_TRAINING_ALGOS for s in range(filtered_training_seeds)]
     specs = []
-    for algo, seed, beta in wanted:
-        raw = with_overrides(base, algo=algo, seed=seed, beta=beta, source=run_name(algo, seed, beta)).to_dict()
-        run_dir = (out_dir / "runs" / run_name(algo, seed, beta)).resolve()
-        specs.append(RunSpec(algo, seed, beta, raw, str(run_dir)))
+    for algo, seed, beta, filtered in wanted:
+        name = run_name(algo, seed, beta, filtered)
+        raw = with_overrides(base, algo=algo, seed=seed, beta=beta, source=name,
+                             safety_filter={"enabled": filtered}).to_dict()
+        run_dir = (out_dir / "runs" / name).resolve()
+        specs.append(RunSpec(algo, seed, beta, raw, str(run_dir), safety_filter=filtered,
+                             evaluate_filtered=evaluate_filtered and not filtered))
     return specs
 
 
@@ -130,7 +169,8 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     """Train one run (resuming it if its folder holds an unfinished run) and evaluate it on the test days.
 
     Returns a plain dict: the spec's identity, the totals over test days of every metric of
-    :func:`evsafe.evaluate`, and ``status="ok"``.
+    :func:`evsafe.evaluate` (behind the filter for a run trained behind it), the same behind the
+    filter as ``<metric>_filtered`` when ``spec.evaluate_filtered``, and ``status="ok"``.
     """
     import torch
 
@@ -142,8 +182,11 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     run_dir = train_or_resume(config, spec.run_dir)  # an interrupted sweep picks up where each run stopped
     result, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation", record_steps=True)
     totals = result.totals
-    row = {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "run_dir": spec.run_dir,
-           "status": "ok", "error": "", **{k: float(v) for k, v in totals.items()}}
+    row = {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "safety_filter": spec.safety_filter,
+           "run_dir": spec.run_dir, "status": "ok", "error": "", **{k: float(v) for k, v in totals.items()}}
+    if spec.evaluate_filtered:
+        filtered, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation_filter", safety_filter=True)
+        row.update({f"{k}_filtered": float(v) for k, v in filtered.totals.items()})
     if spec.algo == "sacl":  # the resolved budget d (cost per day) and the final multiplier
         import json
 
@@ -162,8 +205,8 @@ def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
             return run_one(spec)
         except Exception as err:  # noqa: BLE001 - reported in the results, never swallowed
             error = f"{type(err).__name__}: {err}"
-    return {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "run_dir": spec.run_dir,
-            "status": "failed", "error": error}
+    return {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "safety_filter": spec.safety_filter,
+            "run_dir": spec.run_dir, "status": "failed", "error": error}
 
 
 def quick_config(base: ExperimentConfig | None = None) -> ExperimentConfig:
@@ -187,19 +230,34 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     n_seeds = options.seeds if options.seeds is not None else _template_seeds(options.quick)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {n_seeds}")
-    specs = sweep_specs(base, n_seeds, options.beta_sweep, out_dir)
+    n_filtered = FILTERED_TRAINING_SEEDS if options.filtered_training_seeds is None else options.filtered_training_seeds
+    if n_filtered < 0:
+        raise ValueError(f"--filtered-training-seeds must be >= 0, got {n_filtered}")
+    specs = sweep_specs(base, n_seeds, options.beta_sweep, out_dir, filtered_training_seeds=n_filtered,
+                        evaluate_filtered=options.safety_filter)
     rows = map_runs(_run_with_retry, specs, backend=options.backend, workers=options.workers,
                     address=options.address, progress=options.progress)
     runs = pd.DataFrame(rows)
     runs["run_dir"] = [str(Path(d).relative_to(out_dir.resolve())) for d in runs["run_dir"]]
-    runs.to_csv(out_dir / "runs.csv", index=False)
+    runs.to_csv(out_dir / "runs.csv", index=False)  # written again below with the idle-safe VVN
 
     from evsafe.evaluation import evaluate_baseline
 
-    baselines = {}
+    baselines, days = {}, {}
     for name in REFERENCE_POLICIES:
-        baselines[name] = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / name,
-                                            progress=options.progress).totals
+        result = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / name, progress=options.progress,
+                                   safety_filter=False)
+        baselines[name], days[name] = result.totals, result.days
+        if options.safety_filter and name in FILTERED_REFERENCE_POLICIES:
+            fname = name + FILTER_SUFFIX
+            result = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / fname, progress=options.progress,
+                                       safety_filter=True)
+            baselines[fname], days[fname] = result.totals, result.days
+    idle_safe = idle_safe_days(base)
+    for name, frame in days.items():
+        baselines[name] = pd.concat([baselines[name], pd.Series({"vvn_idle_safe": idle_safe_vvn(frame, idle_safe)})])
+    runs = with_idle_safe_vvn(runs, out_dir, idle_safe)
+    runs.to_csv(out_dir / "runs.csv", index=False)
     base_beta = float(base.env.beta)
     table = table1(runs, baselines, base_beta)
     table.to_csv(out_dir / "table1.csv", index=False, float_format="%.6g")
@@ -219,62 +277,138 @@ def _template_seeds(quick: bool) -> int:
     return QUICK_SEEDS if quick else FULL_SEEDS
 
 
+def idle_safe_days(config: ExperimentConfig) -> np.ndarray:
+    """Positions of the test days of ``config`` on which every charger idle (base load and PV
+    alone) has no AC violation: the days on which a safety filter can be fully safe."""
+    from evsafe.evaluation import evaluate, make_eval_env
+    from evsafe.training.builders import build_scenarios, reference_env_config
+
+    env = make_eval_env(build_scenarios(config), config=reference_env_config(config))
+    zeros = np.zeros(env.action_space.shape)
+    days = evaluate(lambda obs: zeros, env=env).days
+    return days.index[days["vvn"] == 0].to_numpy()
+
+
+def idle_safe_vvn(days: pd.DataFrame, idle_safe: np.ndarray) -> float:
+    """AC VVN of a policy's day rows (index: test-day position) summed over the idle-safe days."""
+    return float(days.loc[days.index.isin(idle_safe), "vvn"].sum())
+
+
+def with_idle_safe_vvn(runs: pd.DataFrame, out_dir: Path, idle_safe: np.ndarray) -> pd.DataFrame:
+    """``runs`` with ``vvn_idle_safe`` (and ``vvn_idle_safe_filtered``) read from each finished run's
+    ``evaluation/days.csv`` (``evaluation_filter/days.csv``); run folders relative to ``out_dir``."""
+    runs = runs.copy()
+    for column, folder in (("vvn_idle_safe", "evaluation"), ("vvn_idle_safe_filtered", "evaluation_filter")):
+        values = []
+        for run_dir, status in zip(runs["run_dir"], runs["status"], strict=True):
+            path = Path(out_dir) / run_dir / folder / "days.csv"
+            ok = status == "ok" and path.exists()
+            values.append(idle_safe_vvn(pd.read_csv(path, index_col="day_index"), idle_safe) if ok else float("nan"))
+        runs[column] = values
+    return runs
+
+
+#: Columns of Table I beyond :data:`TABLE_METRICS`: VVN on the idle-safe test days, and a filtered
+#: row's cost minus its unfiltered row's (AUD).
+EXTRA_COLUMNS: tuple[str, ...] = ("vvn_idle_safe", "filter_cost_aud")
+
+
+def _learner_row(name: str, ok: pd.DataFrame, n_failed: int, suffix: str = "") -> dict[str, Any]:
+    row: dict[str, Any] = {"policy": name}
+    for m in (*TABLE_METRICS, "vvn_idle_safe"):
+        column = m + suffix
+        values = ok[column].to_numpy(dtype=float) if len(ok) and column in ok else np.array([])
+        values = values[np.isfinite(values)]
+        row[m] = float(values.mean()) if values.size else float("nan")
+        row[f"{m}_std"] = float(values.std(ddof=1)) if values.size > 1 else 0.0 if values.size else float("nan")
+    row["seeds"] = int(len(ok))
+    row["failed"] = int(n_failed)
+    return row
+
+
 def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float) -> pd.DataFrame:
     """One row per policy: metrics (mean over seeds of test-day totals), their std, seeds, oracle gaps.
 
     ``baselines``: totals of the reference policies by name; must hold ``oracle`` and
-    ``oracle_unconstrained``; rows follow :data:`REFERENCE_POLICIES` for those present.
-    ``oracle_gap`` = policy cost - oracle cost (AUD, the AC-safe oracle); ``floor_gap`` = policy
-    cost - cost of the oracle without voltage limits (AUD). Failed runs are counted in
-    ``failed`` and left out of the means.
+    ``oracle_unconstrained``; rows follow :data:`REFERENCE_POLICIES` for those present, each
+    followed by its ``+filter`` row where ``baselines`` has one. Learner rows: each algorithm, its
+    runs behind the filter (``<algo>+filter``, from the ``<metric>_filtered`` columns) where
+    present, and after the reference rows the runs trained behind the filter
+    (``<algo>+filter (filtered training)``). ``oracle_gap`` = policy cost - oracle cost (AUD, the
+    AC-safe oracle); ``floor_gap`` = policy cost - cost of the oracle without voltage limits (AUD);
+    ``filter_cost_aud`` = a filtered row's cost - its unfiltered row's (AUD; the filtered-training
+    rows against the algorithm's unfiltered row); ``vvn_idle_safe``: VVN on the test days on which
+    idle chargers are AC-safe (NaN where not known). Failed runs are counted in ``failed`` and left
+    out of the means.
     """
     oracle_cost = float(baselines["oracle"]["cost_aud"])
     floor_cost = float(baselines["oracle_unconstrained"]["cost_aud"])
-    rows = []
+    if len(runs) and "safety_filter" not in runs:
+        runs = runs.assign(safety_filter=False)
+    rows, late = [], []
+    trained_filtered = runs["safety_filter"].fillna(False).astype(bool) if len(runs) else None
     for algo in ALGOS:
-        mine = runs[(runs["algo"] == algo) & np.isclose(runs["beta"], beta)] if len(runs) else runs
+        at_beta = (runs["algo"] == algo) & np.isclose(runs["beta"], beta) if len(runs) else None
+        mine = runs[at_beta & ~trained_filtered] if len(runs) else runs
         ok = mine[mine["status"] == "ok"] if len(mine) else mine
-        row: dict[str, Any] = {"policy": algo}
-        for m in TABLE_METRICS:
-            values = ok[m].to_numpy(dtype=float) if len(ok) else np.array([])
-            row[m] = float(values.mean()) if values.size else float("nan")
-            row[f"{m}_std"] = float(values.std(ddof=1)) if values.size > 1 else 0.0 if values.size else float("nan")
-        row["seeds"] = int(len(ok))
-        row["failed"] = int(len(mine) - len(ok))
-        rows.append(row)
+        base_row = _learner_row(algo, ok, len(mine) - len(ok))
+        rows.append(base_row)
+        if len(mine) and "cost_aud_filtered" in mine:
+            row = _learner_row(algo + FILTER_SUFFIX, ok, len(mine) - len(ok), suffix="_filtered")
+            row["filter_cost_aud"] = row["cost_aud"] - base_row["cost_aud"]
+            rows.append(row)
+        if len(runs) and (at_beta & trained_filtered).any():
+            mine_f = runs[at_beta & trained_filtered]
+            ok_f = mine_f[mine_f["status"] == "ok"]
+            row = _learner_row(f"{algo}{FILTER_SUFFIX} (filtered training)", ok_f, len(mine_f) - len(ok_f))
+            row["filter_cost_aud"] = row["cost_aud"] - base_row["cost_aud"]
+            late.append(row)
     for name in (n for n in REFERENCE_POLICIES if n in baselines):
-        row = {"policy": name}
-        for m in TABLE_METRICS:
-            row[m] = float(baselines[name][m])
-            row[f"{m}_std"] = 0.0
-        row["seeds"] = 1
-        row["failed"] = 0
-        rows.append(row)
-    table = pd.DataFrame(rows)
+        for key in (name, name + FILTER_SUFFIX):
+            if key not in baselines:
+                continue
+            totals = baselines[key]
+            row = {"policy": key}
+            for m in (*TABLE_METRICS, "vvn_idle_safe"):
+                row[m] = float(totals[m]) if m in totals else float("nan")
+                row[f"{m}_std"] = 0.0
+            row["seeds"], row["failed"] = 1, 0
+            if key != name:
+                row["filter_cost_aud"] = row["cost_aud"] - float(baselines[name]["cost_aud"])
+            rows.append(row)
+    table = pd.DataFrame(rows + late)
+    if "filter_cost_aud" not in table:
+        table["filter_cost_aud"] = float("nan")
     table["oracle_gap"] = table["cost_aud"] - oracle_cost
     table["floor_gap"] = table["cost_aud"] - floor_cost
-    cols = ["policy", *[c for m in TABLE_METRICS for c in (m, f"{m}_std")], "seeds", "failed", "oracle_gap", "floor_gap"]
+    cols = ["policy", *[c for m in TABLE_METRICS for c in (m, f"{m}_std")], "vvn_idle_safe", "vvn_idle_safe_std",
+            "filter_cost_aud", "seeds", "failed", "oracle_gap", "floor_gap"]
     return table[cols]
 
 
 def table1_markdown(table: pd.DataFrame) -> str:
-    """Table I layout: Cost ($), UD (kWh), VVN, VVA (p.u.) as mean ± std, and the gap to the oracle."""
+    """Table I layout: Cost ($), UD (kWh), VVN, VVA (p.u.) as mean ± std, the gap to the oracle, VVN
+    on the idle-safe days and the filter's cost penalty."""
     lines = [
         "| Policy | Cost (AUD) | UD (kWh) | VVN (AC) | VVA (AC, p.u.) | VVN (LinDistFlow) | VVA (LinDistFlow, p.u.) "
-        "| Gap to oracle (AUD) | Gap to floor (AUD) | Seeds |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| VVN on idle-safe days (AC) | Filter cost (AUD) | Gap to oracle (AUD) | Gap to floor (AUD) | Seeds |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for _, r in table.iterrows():
         cells = []
-        for m, fmt in zip(TABLE_METRICS, ("{:.1f}", "{:.1f}", "{:.0f}", "{:.3f}", "{:.0f}", "{:.3f}"), strict=True):
-            cell = fmt.format(r[m])
-            if r["seeds"] > 1:
+        for m, fmt in zip((*TABLE_METRICS, "vvn_idle_safe"), ("{:.1f}", "{:.1f}", "{:.0f}", "{:.3f}", "{:.0f}", "{:.3f}",
+                                                               "{:.0f}"), strict=True):
+            value = r[m]
+            cell = "" if not np.isfinite(value) else fmt.format(value)
+            if r["seeds"] > 1 and np.isfinite(value):
                 cell += " ± " + fmt.format(r[f"{m}_std"])
             cells.append(cell)
+        penalty = "" if not np.isfinite(r["filter_cost_aud"]) else f"{r['filter_cost_aud']:+.1f}"
         seeds = f"{int(r['seeds'])}" + (f" ({int(r['failed'])} failed)" if r["failed"] else "")
         lines.append(f"| {r['policy']} | " + " | ".join(cells)
-                     + f" | {r['oracle_gap']:.1f} | {r['floor_gap']:.1f} | {seeds} |")
+                     + f" | {penalty} | {r['oracle_gap']:.1f} | {r['floor_gap']:.1f} | {seeds} |")
     return "\n".join(lines)
 
 
-__all__ = ["ReproduceOptions", "RunSpec", "reproduce", "run_one", "sweep_specs", "table1", "table1_markdown"]
+__all__ = ["ReproduceOptions", "RunSpec", "idle_safe_days", "reproduce", "run_one", "sweep_specs", "table1",
+           "table1_markdown"]

@@ -59,7 +59,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -263,6 +263,32 @@ def _default_scenarios(config: EVChargingGridConfig, stations: tuple[StationSpec
                                preset=config.preset, **extra)
 
 
+class ChargerRequest(NamedTuple):
+    """What the action mapping of :meth:`EVChargingGridEnv.charger_request` gives one step's action.
+
+    Attributes:
+        p_kw: charger power the mapping gives, kW (+ charge / - discharge), ``(n_chargers,)``,
+            within ``[lower_kw, upper_kw]``.
+        lower_kw, upper_kw: the feasible interval of eqs. (1)-(5) per charger, kW
+            (:func:`~evsafe.envs.physics.feasible_power_bounds_kw`).
+        p_must_kw: the deadline modes' ``p_must`` (least charging that still reaches the target), kW,
+            ``(n_chargers,)``; ``None`` in ``"power"`` mode (:meth:`EVChargingGridEnv.deadline_floor_kw`).
+        clipped_kw: per charger, the request the env removed (``info["clipped_kw_per_charger"]``), kW.
+        deadline_shift_kw: ``info["deadline_shift_kw"]``, kW.
+        trade_action: the stations' trading actions (greedy ones filled in), ``(n_stations,)``.
+        action_abs_max: ``max |action|`` (above 1: the trading fractions get clipped).
+    """
+
+    p_kw: np.ndarray
+    lower_kw: np.ndarray
+    upper_kw: np.ndarray
+    p_must_kw: np.ndarray | None
+    clipped_kw: np.ndarray
+    deadline_shift_kw: float
+    trade_action: np.ndarray
+    action_abs_max: float
+
+
 #: Observation bounds (see ``EVChargingGridEnv.observation_space``): PV per unit of kWp, and
 #: |price| in AUD/kWh. A day outside them is rejected at ``reset`` with a ValueError.
 OBS_PV_BOUND = 10.0
@@ -403,6 +429,13 @@ class EVChargingGridEnv(gym.Env):
         self.t = 0
         self.energy_kwh = np.zeros(n_ch)
         self.voltages_pu = np.full(n_bus, self.network.v0_pu)
+        #: ``(station_net_kw, step)`` of the power flow that gave :attr:`voltages_pu` (the previous
+        #: step's, or step 0 with every charger idle after ``reset``); ``None`` before the first reset
+        self.last_flow: tuple[np.ndarray, int] | None = None
+        #: optional hook ``power_filter(env, request) -> (p_kw, info)`` applied in :meth:`step` to the
+        #: mapped charger powers (a :class:`ChargerRequest`) before they act; set by
+        #: :class:`evsafe.safety.SafetyFilter`. ``None``: the env's own CMDP.
+        self.power_filter = None
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -428,6 +461,7 @@ class EVChargingGridEnv(gym.Env):
         self.voltage_model.reset()
         # voltages "after the previous step" at the start: step 0 with every charger idle
         self.voltages_pu = self._power_flow(-self._pv[0], 0)
+        self.last_flow = (-self._pv[0], 0)
         return self._observation(), {"day": scenario.name, "day_index": day, "split": split,
                                      "voltages": self.voltages_pu.copy()}
 
@@ -522,7 +556,14 @@ class EVChargingGridEnv(gym.Env):
         return obs
 
     # ------------------------------------------------------------------------------------------
-    def step(self, action: np.ndarray):
+    def charger_request(self, action: np.ndarray) -> ChargerRequest:
+        """The charger powers the action mapping gives ``action`` at the current step, without
+        stepping (the first half of :meth:`step`; the safety filter and deployment code use it).
+
+        Raises:
+            RuntimeError: called before ``reset`` or after the day ended.
+            ValueError: an action of the wrong shape or with non-finite entries.
+        """
         if self.schedule is None:
             raise RuntimeError("EVChargingGridEnv.step called before reset")
         if self.t >= self.n_steps:
@@ -558,12 +599,13 @@ class EVChargingGridEnv(gym.Env):
         )
         p_kw, clipped_kw = physics.project_power_kw(p_req, lower, upper)
         deadline_shift_kw = 0.0
+        p_must = None
         if cfg.action_mode != "power":
             p_power_mode = p_kw
             a_dl = np.clip(a_ch, -1.0, 1.0)
             if cfg.action_mode == "deadline_g2v":  # [-1, 1] -> the charging half [0, 1]
                 a_dl = 0.5 * (a_dl + 1.0)
-            p_kw, _ = physics.deadline_power_kw(
+            p_kw, p_must = physics.deadline_power_kw(
                 a_dl, e, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1),
                 lower, upper, self._charge_kw, eta_ch, eta_dis, dt,
             )
@@ -571,6 +613,33 @@ class EVChargingGridEnv(gym.Env):
             # mapping of the same action is reported instead of a projection
             deadline_shift_kw = float(np.abs(p_kw - p_power_mode).sum())
             clipped_kw = np.maximum(np.abs(a_ch) - 1.0, 0.0) * np.where(a_ch >= 0, self._charge_kw, self._discharge_kw)
+        return ChargerRequest(p_kw, lower, upper, p_must, clipped_kw, deadline_shift_kw, a_tr, a_abs_max)
+
+    def deadline_floor_kw(self) -> np.ndarray:
+        """``p_must`` of every charger at the current step, kW, ``(n_chargers,)``: the least charging
+        power that still lets its EV reach its target by charging at full power afterwards (the
+        ``a = 0`` anchor of :func:`evsafe.envs.physics.deadline_power_kw`; 0 without an EV)."""
+        sch, t, dt = self.schedule, self.t, self.dt_h
+        lower, upper = physics.feasible_power_bounds_kw(
+            self.energy_kwh, sch.e_min_kwh[t], sch.e_max_kwh[t], sch.eta_ch[t], sch.eta_dis[t], sch.connected[t],
+            self._charge_kw, self._discharge_kw, dt,
+        )
+        _, p_must = physics.deadline_power_kw(
+            np.zeros(self.n_chargers), self.energy_kwh, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1),
+            lower, upper, self._charge_kw, sch.eta_ch[t], sch.eta_dis[t], dt,
+        )
+        return p_must
+
+    def step(self, action: np.ndarray):
+        request = self.charger_request(action)
+        cfg, sch, t, dt = self.config, self.schedule, self.t, self.dt_h
+        p_kw, clipped_kw, a_tr, a_abs_max = request.p_kw, request.clipped_kw, request.trade_action, request.action_abs_max
+        deadline_shift_kw = request.deadline_shift_kw
+        e = self.energy_kwh
+        eta_ch, eta_dis = sch.eta_ch[t], sch.eta_dis[t]
+        filter_info = None
+        if self.power_filter is not None:  # e.g. evsafe.safety.SafetyFilter: acts on the mapped powers
+            p_kw, filter_info = self.power_filter(self, request)
         # eq. (4): battery energy
         delta_e = physics.battery_energy_change_kwh(p_kw, eta_ch, eta_dis, dt)
         e_new = e + delta_e
@@ -599,6 +668,7 @@ class EVChargingGridEnv(gym.Env):
 
         # network: eq. (11) or exact AC; safety cost eqs. (14)-(16)
         v = self._power_flow(net_kw, t)
+        self.last_flow = (net_kw, t)
         vvn = physics.voltage_violation_number(v, cfg.v_lower, cfg.v_upper)
         vva = physics.voltage_violation_amount(v, cfg.v_lower, cfg.v_upper)
         cost = physics.safety_cost(vvn, vva, cfg.beta)
@@ -636,6 +706,9 @@ class EVChargingGridEnv(gym.Env):
             "trade_aud_per_kwh": float(self._trade[t]),
             "step": t,
         }
+        if filter_info is not None:
+            filter_info["filter_v_min_actual_pu"] = float(v.min())
+            info.update(filter_info)
 
         # advance: departures leave, arrivals of the next step plug in
         t += 1
