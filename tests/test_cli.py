@@ -104,8 +104,15 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     assert main(["reproduce", "--quick", "--config", str(tiny_config), "--episodes", "1", "--seeds", "1",
                  "--out", str(out)]) == 0
     table = pd.read_csv(out / "table1.csv")
-    assert list(table["policy"]) == ["sacl", "sac", "ddpg", "uncontrolled", "rule_based", "mpc", "oracle",
-                                     "oracle_unconstrained"]
+    assert list(table["policy"]) == ["sacl", "sacl+filter", "sac", "sac+filter", "ddpg", "ddpg+filter", "uncontrolled",
+                                     "uncontrolled+filter", "rule_based", "rule_based+filter", "mpc", "oracle",
+                                     "oracle_unconstrained", "sacl+filter (filtered training)",
+                                     "sac+filter (filtered training)"]
+    by_policy = table.set_index("policy")
+    for name in ("sacl", "uncontrolled", "rule_based"):  # the safety filter never adds violations here
+        assert by_policy.loc[name + "+filter", "vvn"] <= by_policy.loc[name, "vvn"]
+        assert by_policy.loc[name + "+filter", "filter_cost_aud"] == pytest.approx(
+            by_policy.loc[name + "+filter", "cost_aud"] - by_policy.loc[name, "cost_aud"])
     for col in ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "vvn_lindistflow", "vva_lindistflow", "cost_aud_std",
                 "seeds", "oracle_gap", "floor_gap"):
         assert col in table.columns
@@ -115,11 +122,12 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     floor = table.set_index("policy").loc["oracle_unconstrained"]
     assert floor["floor_gap"] == 0.0 and (table["floor_gap"] >= -1e-6).all()  # the floor of every policy
     for fig in ("fig2_reward_convergence.png", "fig3_station_power.png", "fig4_vva_histogram.png",
-                "fig4_beta_sweep.png"):
+                "fig4_beta_sweep.png", "fig6_training_violations.png"):
         assert (out / fig).stat().st_size > 1000
     assert "| sacl |" in (out / "table1.md").read_text() and "VVN (LinDistFlow)" in (out / "table1.md").read_text()
     runs = pd.read_csv(out / "runs.csv")
     assert sorted(runs["beta"].unique()) == [0.0, 0.5, 1.0] and (runs["status"] == "ok").all()
+    assert sorted(runs.loc[runs["safety_filter"], "algo"]) == ["sac", "sacl"]  # trained behind the filter
     sacl = runs[runs["algo"] == "sacl"]
     assert (sacl["cost_limit"] > 0).all() and (sacl["final_lambda"] >= 0).all()
     # the budget is in c_t units at each beta: VVA only at beta = 0, VVN only at beta = 1
