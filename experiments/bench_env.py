@@ -5,10 +5,15 @@ actions in [-1, 1] drawn up front from a seeded numpy generator (so the action s
 timed), ``reset`` included whenever a day ends. Every model runs in the same process and the
 speed-up is relative to the ``"pandapower"`` model measured in this run.
 
-    python experiments/bench_env.py [--steps 20000] [--pandapower-steps 300] [--repeats 3]
+    python experiments/bench_env.py [--steps 20000] [--pandapower-steps 300] [--repeats 3] [--filter-steps 5000]
 
 Prints a markdown table. The best of ``--repeats`` timings is reported (least disturbed by
-other load on the machine).
+other load on the machine). A second table times the env behind the voltage safety filter
+(:class:`evsafe.safety.SafetyFilter`, default settings, exact AC, case33bw) for three action
+streams: uniform random actions in the paper's mapping, uniform random actions in the training
+formulation (``deadline_g2v``, one action per station, greedy trading), and every charger at +1
+(uncontrolled charging: the filter acts at every step the grid cannot take it); with the share of
+steps at which the filter changed the powers and its AC flows per step. One process, one core.
 """
 
 from __future__ import annotations
@@ -42,11 +47,55 @@ def steps_per_second(env: gym.Env, n_steps: int, seed: int = 0) -> float:
     return n_steps / (time.perf_counter() - start)
 
 
+def filtered_steps_per_second(env: gym.Env, actions: np.ndarray) -> tuple[float, float, float]:
+    """``(steps/s, share of steps the filter changed, AC flows per step)`` of ``actions`` through
+    ``env`` (a :class:`~evsafe.safety.SafetyFilter`), resets included."""
+    env.reset(seed=0)
+    for a in actions[: min(50, len(actions))]:
+        env.step(a)
+    env.reset(seed=0)
+    active = flows = 0
+    start = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, info = env.step(a)
+        active += info["filter_active"]
+        flows += info["filter_ac_flows"]
+        if terminated or truncated:
+            env.reset()
+    return len(actions) / (time.perf_counter() - start), active / len(actions), flows / len(actions)
+
+
+def filter_rows(scenarios, n_steps: int, repeats: int) -> list[tuple[str, float, float, float]]:
+    """The safety-filter rows of the benchmark (see the module docstring)."""
+    from evsafe.safety import SafetyFilter
+    from evsafe.training.config import DEFAULT_ENV
+
+    rows = []
+    rng = np.random.default_rng(0)
+    for label, kwargs, kind in (
+        ("random actions, paper mapping", {"voltage_model": "ac"}, "random"),
+        ("random actions, training formulation", dict(DEFAULT_ENV), "random"),
+        ("every charger at +1 (uncontrolled), paper mapping", {"voltage_model": "ac"}, "full"),
+    ):
+        env = SafetyFilter(EVChargingGridEnv(scenarios=scenarios, **kwargs))
+        n_act = env.action_space.shape[0]
+        if kind == "random":
+            actions = rng.uniform(-1.0, 1.0, size=(n_steps, n_act)).astype(np.float32)
+        else:
+            base = env.unwrapped
+            actions = np.tile(np.concatenate([np.ones(base.n_chargers), -np.ones(base.n_stations)]), (n_steps, 1))
+        best = max((filtered_steps_per_second(env, actions) for _ in range(repeats)), key=lambda r: r[0])
+        rows.append((label, *best))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="steps per timing for lindistflow / ac")
     parser.add_argument("--pandapower-steps", type=int, default=300, help="steps per timing for pandapower")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--filter-steps", type=int, default=5_000, help="steps per timing behind the safety filter "
+                                                                         "(0 skips that table)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
 
@@ -67,6 +116,13 @@ def main() -> None:
     print("|---|---|---|---|")
     for model, raw, wrapped in reversed(rows):
         print(f"| {model} | {raw:,.0f} | {wrapped:,.0f} | {raw / ref:,.0f}x |")
+    if args.filter_steps > 0:
+        print(f"\nbehind the voltage safety filter (evsafe.safety.SafetyFilter, default settings), exact AC, "
+              f"best of {args.repeats}\n")
+        print("| actions | env.step behind the filter (steps/s) | steps the filter changed | AC flows per step |")
+        print("|---|---|---|---|")
+        for label, sps, share, flows in filter_rows(scenarios, args.filter_steps, args.repeats):
+            print(f"| {label} | {sps:,.0f} | {100 * share:.1f} % | {flows:.2f} |")
 
 
 if __name__ == "__main__":

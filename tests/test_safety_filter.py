@@ -157,13 +157,13 @@ def test_violating_request_filtered_and_matches_cvxpy():
     request = base.charger_request(full_power(base))
     p_must = base.deadline_floor_kw()
     lo, hi = env.filter.box_kw(request.p_kw, p_must)
-    expected = cvxpy_filter_qp(base, request.p_kw, lo, hi, env.filter.config.margin_pu)
+    expected = cvxpy_filter_qp(base, request.p_kw, lo, hi, env.filter.band_margin_pu)
     _, _, _, _, info = env.step(full_power(base))
     np.testing.assert_allclose(info["charger_kw"], expected, atol=1e-6)
     assert info["filter_active"] and info["vvn"] == 0
     assert info["filter_shift_kw"] == pytest.approx(np.abs(request.p_kw - info["charger_kw"]).sum())
     assert info["filter_v_min_actual_pu"] == pytest.approx(info["filter_v_min_predicted_pu"], abs=1e-12)  # exact model
-    assert info["filter_v_min_actual_pu"] >= 0.95 + env.filter.config.margin_pu - 1e-12
+    assert info["filter_v_min_actual_pu"] >= 0.95 + env.filter.band_margin_pu - 1e-12
     assert info["filter_v_min_request_pu"] == pytest.approx(info_plain["voltages"].min(), abs=1e-12)
     for key in FILTER_INFO_KEYS:
         assert key in info
@@ -267,7 +267,7 @@ def test_base_load_violating_day_returns_least_violating_action():
         lin = LinDistFlow(base.network)
         net_lo = base.layout.station_sum_matrix() @ lo
         v_best = lin.voltages(*base.bus_injections(net_lo, base.t))
-        m = env.filter.config.margin_pu
+        m = env.filter.band_margin_pu
         relaxed = (np.minimum(np.full(base.n_bus, 0.95 + m), v_best), np.full(base.n_bus, 1.05 - m))
         np.testing.assert_allclose(p, cvxpy_filter_qp(base, request, lo, hi, m, relaxed=relaxed), atol=1e-6)
         _, _, _, _, step_info = env.step(full_power(base))

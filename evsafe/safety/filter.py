@@ -56,13 +56,25 @@ import numpy as np
 
 from evsafe.safety.qp import FilterQPResult, solve_filter_qp
 
-#: Default voltage margin, p.u.: the filter keeps the predicted voltages within
-#: ``[V_lower + margin, V_upper - margin]``. Chosen on the 60 train days of the stressed preset
-#: (``python experiments/calibrate_safety_filter.py``, docs/safety.md).
-DEFAULT_MARGIN_PU = 1e-4
+#: Default voltage margin with AC flows (``ac_flows >= 1``), p.u.: the filter keeps the predicted
+#: voltages within ``[V_lower + margin, V_upper - margin]`` (at least :data:`VERIFY_TOL_PU` inside)
+#: and applies only candidates its own AC flow verifies. Chosen with :data:`DEFAULT_AC_FLOWS` on the
+#: 60 train days of the stressed preset (``python experiments/calibrate_safety_filter.py``,
+#: docs/safety.md): of the settings without an unforced violation, the least conservative.
+DEFAULT_MARGIN_PU = 0.0
+#: Default margin without AC flows (``ac_flows = 0``: the previous step's offset only, nothing
+#: verified), p.u.; chosen the same way (smaller margins left unforced violations).
+DEFAULT_MARGIN_NO_FLOWS_PU = 5e-3
 #: Default most exact AC power flows the filter runs per step to correct its prediction
 #: (docs/safety.md: measured on the train days).
 DEFAULT_AC_FLOWS = 4
+#: A candidate counts as verified when its own AC flow keeps every bus this far inside the limits,
+#: p.u.: the env's strict comparisons then never see a touch of ``V_lower`` that the flow's Newton
+#: tolerance (1e-10 p.u.) or another warm start could move across (the oracle's LP keeps 1e-7 too).
+VERIFY_TOL_PU = 1e-7
+#: A verified candidate within two margins plus this of a limit ends the iteration, p.u. (another
+#: iteration could gain less than that: about 0.3 kW at the weakest bus of case33bw).
+TIGHT_PU = 2e-5
 #: Largest margin accepted, p.u. (half the default band of 0.1 p.u. would leave nothing).
 MAX_MARGIN_PU = 0.04
 #: Most AC flows per step accepted.
@@ -85,7 +97,9 @@ class SafetyFilterConfig:
         enabled: apply the filter (in ``evsafe train`` / ``evaluate`` / ``baseline`` and
             :func:`evsafe.evaluate`); the other fields are its settings.
         margin_pu: the predicted voltages are kept within ``[V_lower + margin, V_upper - margin]``,
-            p.u., in ``[0, 0.04]``; default :data:`DEFAULT_MARGIN_PU`.
+            p.u., in ``[0, 0.04]`` (at least :data:`VERIFY_TOL_PU` inside); ``None`` (default):
+            :data:`DEFAULT_MARGIN_PU` with AC flows, :data:`DEFAULT_MARGIN_NO_FLOWS_PU` without
+            (:attr:`margin_used_pu`).
         protect_demand: never curtail a charger below ``p_must`` (the deadline floor), so the filter
             never makes reachable demand unreachable; ``False``: voltage before demand.
         ac_flows: most exact AC power flows per step used to correct the LinDistFlow prediction
@@ -93,7 +107,7 @@ class SafetyFilterConfig:
     """
 
     enabled: bool = False
-    margin_pu: float = DEFAULT_MARGIN_PU
+    margin_pu: float | None = None
     protect_demand: bool = True
     ac_flows: int = DEFAULT_AC_FLOWS
 
@@ -102,11 +116,19 @@ class SafetyFilterConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"safety_filter.{name} must be true or false, got {getattr(self, name)!r}")
         m = self.margin_pu
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m) or not 0.0 <= m <= MAX_MARGIN_PU:
-            raise ValueError(f"safety_filter.margin_pu must be a number in [0, {MAX_MARGIN_PU}] p.u., got {m!r}")
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)
+                              or not 0.0 <= m <= MAX_MARGIN_PU):
+            raise ValueError(f"safety_filter.margin_pu must be null or a number in [0, {MAX_MARGIN_PU}] p.u., got {m!r}")
         k = self.ac_flows
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k <= MAX_AC_FLOWS:
             raise ValueError(f"safety_filter.ac_flows must be an integer in [0, {MAX_AC_FLOWS}], got {k!r}")
+
+    @property
+    def margin_used_pu(self) -> float:
+        """The margin in force, p.u.: ``margin_pu``, or its default for ``ac_flows`` when ``None``."""
+        if self.margin_pu is not None:
+            return float(self.margin_pu)
+        return DEFAULT_MARGIN_PU if self.ac_flows > 0 else DEFAULT_MARGIN_NO_FLOWS_PU
 
     def replace(self, **changes: Any) -> SafetyFilterConfig:
         """A copy with ``changes``; unknown names raise ``ValueError`` naming them."""
@@ -270,7 +292,7 @@ class VoltageSafetyFilter:
         """The QP with predicted voltages ``v_fixed + S N`` (``N``: the stations' charger kW), and
         which buses' limits it had to relax (bool, ``(n_bus,)``)."""
         cfg = env.config
-        m = self.config.margin_pu
+        m = self.band_margin_pu
         lower_bus = np.append(cfg.v_lower + m - v_fixed[self._rows], -np.inf)  # last entry: the padding sentinel
         upper_bus = np.append(cfg.v_upper - m - v_fixed[self._rows], np.inf)
         lower = lower_bus[self._group].max(axis=1)
@@ -299,7 +321,7 @@ class VoltageSafetyFilter:
             v_req = self._trial_voltages(env, r)  # the request's own exact voltages
             offset = v_req - v_lin_req
             flows = 1
-        m = self.config.margin_pu
+        m = self.band_margin_pu
         v_rows = v_req[self._rows]
         if np.all(v_rows >= cfg.v_lower + m) and np.all(v_rows <= cfg.v_upper - m):  # safe: unchanged
             v_min = float(v_req.min())
@@ -324,6 +346,8 @@ class VoltageSafetyFilter:
                     shift = float(np.abs(cand - r).sum())
                     if best is None or shift < best[0]:
                         best = (shift, cand, cand_res, offset)
+                    if self._tight(v_ac, cand_relaxed, cfg):
+                        break  # within two margins of a limit: another iteration would gain less than a margin
                 if flows >= budget:
                     break
                 offset = v_ac - (v_zero + s @ self._station_sum(env, cand))
@@ -354,11 +378,30 @@ class VoltageSafetyFilter:
         }
         return p, info
 
+    def _tight(self, v_ac: np.ndarray, relaxed_bus: np.ndarray, cfg: Any) -> bool:
+        """Some bus whose limit the QP kept (not relaxed) is within two margins plus :data:`TIGHT_PU`
+        of it under AC: the candidate is about as close to the limits as its plan allows."""
+        keep = ~relaxed_bus
+        keep[self._bus_group < 0] = False  # the slack bus
+        if not keep.any():
+            return True
+        v = v_ac[keep]
+        headroom = min(float(v.min()) - cfg.v_lower, cfg.v_upper - float(v.max()))
+        return headroom <= 2.0 * self.band_margin_pu + TIGHT_PU
+
+    @property
+    def band_margin_pu(self) -> float:
+        """The margin the QP keeps inside the limits, p.u.: the configured one
+        (:attr:`SafetyFilterConfig.margin_used_pu`), at least :data:`VERIFY_TOL_PU`."""
+        return max(self.config.margin_used_pu, VERIFY_TOL_PU)
+
     @staticmethod
     def _verified(v_ac: np.ndarray, relaxed_bus: np.ndarray, cfg: Any) -> bool:
-        """The candidate's AC voltages keep every bus within ``[V_lower, V_upper]``, except buses
-        whose limits the QP had to relax (no powers in the box meet them)."""
-        return bool(np.all(((v_ac >= cfg.v_lower) & (v_ac <= cfg.v_upper)) | relaxed_bus))
+        """The candidate's AC voltages keep every bus within ``[V_lower, V_upper]`` with
+        :data:`VERIFY_TOL_PU` to spare, except buses whose limits the QP had to relax (no powers in
+        the box meet them)."""
+        ok = (v_ac >= cfg.v_lower + VERIFY_TOL_PU) & (v_ac <= cfg.v_upper - VERIFY_TOL_PU)
+        return bool(np.all(ok | relaxed_bus))
 
 
 class SafetyFilter(gym.Wrapper):
@@ -399,5 +442,5 @@ class SafetyFilter(gym.Wrapper):
         super().close()
 
 
-__all__ = ["DEFAULT_AC_FLOWS", "DEFAULT_MARGIN_PU", "FILTER_INFO_KEYS", "SafetyFilter", "SafetyFilterConfig",
+__all__ = ["DEFAULT_AC_FLOWS", "DEFAULT_MARGIN_NO_FLOWS_PU", "DEFAULT_MARGIN_PU", "FILTER_INFO_KEYS", "VERIFY_TOL_PU", "SafetyFilter", "SafetyFilterConfig",
            "VoltageSafetyFilter", "filter_config"]

@@ -145,36 +145,49 @@ def solve_filter_qp(request_kw: np.ndarray, lo_kw: np.ndarray, hi_kw: np.ndarray
     row_max = np.maximum(s * n_lo, s * n_hi).sum(axis=1)
     a_eff = np.minimum(a, row_max)  # a lower bound beyond reach: relaxed to the closest value
     b_eff = np.maximum(b, row_min)
-    relaxed = bool(np.any(a > row_max + tol_pu) or np.any(b < row_min - tol_pu))
-    p_safe = _corner_point(s, a_eff, b_eff, lo, hi, st, n_lo, n_hi, value, tol_pu)
-    if p_safe is None:  # no corner meets the (relaxed) rows: minimise the total violation instead
-        a_eff, b_eff, p_safe = _min_total_violation(s, a, b, lo, hi, st, n_lo, n_hi)
-        relaxed = bool(np.any(a_eff < a - tol_pu) or np.any(b_eff > b + tol_pu))
-
-    # a relaxed bound is met only at the box end of every station in its row: pin those stations
-    lo_q, hi_q = lo, hi
-    tight_lo = a > row_max + tol_pu  # lower bound beyond reach: S N = row_max, its maximum
+    tight_lo = a > row_max + tol_pu  # lower bound beyond reach: met only at S N = row_max
     tight_hi = b < row_min - tol_pu
-    if tight_lo.any() or tight_hi.any():
-        to_lo = (np.any((s[tight_lo] < 0.0), axis=0) | np.any((s[tight_hi] > 0.0), axis=0))
-        to_hi = (np.any((s[tight_lo] > 0.0), axis=0) | np.any((s[tight_hi] < 0.0), axis=0))
-        if not np.any(to_lo & to_hi):
-            lo_q = np.where(to_hi[st], hi, lo)
-            hi_q = np.where(to_lo[st], lo, hi)
-    r_q = np.minimum(np.maximum(r, lo_q), hi_q)
-    n_lo_q = np.bincount(st, weights=lo_q, minlength=m)
-    n_hi_q = np.bincount(st, weights=hi_q, minlength=m)
-    row_min_q = np.minimum(s * n_lo_q, s * n_hi_q).sum(axis=1)
-    row_max_q = np.maximum(s * n_lo_q, s * n_hi_q).sum(axis=1)
-    live = np.flatnonzero((row_min_q < a_eff - tol_pu) | (row_max_q > b_eff + tol_pu))  # rows that can bind
-    solver = _ActiveSet(r_q, lo_q, hi_q, w, st, m, s[live], a_eff[live], b_eff[live], tol_pu)
-    converged = solver.run(max_iter)
+    relaxed = bool(tight_lo.any() or tight_hi.any())
+    p_safe = None
+    lo_q, hi_q = lo, hi
+    if relaxed:
+        p_safe = _corner_point(s, a_eff, b_eff, lo, hi, st, n_lo, n_hi, value, tol_pu)
+        if p_safe is None:  # the relaxed rows cannot be met together: minimise the total violation
+            a_eff, b_eff, p_safe = _min_total_violation(s, a, b, lo, hi, st, n_lo, n_hi)
+        else:
+            # a relaxed bound is met only at the box end of every station in its row: pin those stations
+            to_lo = np.any(s[tight_lo] < 0.0, axis=0) | np.any(s[tight_hi] > 0.0, axis=0)
+            to_hi = np.any(s[tight_lo] > 0.0, axis=0) | np.any(s[tight_hi] < 0.0, axis=0)
+            if not np.any(to_lo & to_hi):
+                lo_q = np.where(to_hi[st], hi, lo)
+                hi_q = np.where(to_lo[st], lo, hi)
+    solver, live = _run_active_set(r, lo_q, hi_q, w, st, m, s, a_eff, b_eff, tol_pu, max_iter)
+    converged = solver.converged
+    if not converged and p_safe is None:
+        p_safe = _corner_point(s, a_eff, b_eff, lo, hi, st, n_lo, n_hi, value, tol_pu)
+        if p_safe is None:  # rows that no point of the box meets together: least total violation
+            a_eff, b_eff, p_safe = _min_total_violation(s, a, b, lo, hi, st, n_lo, n_hi)
+            relaxed = bool(np.any(a_eff < a - tol_pu) or np.any(b_eff > b + tol_pu))
+            solver, live = _run_active_set(r, lo, hi, w, st, m, s, a_eff, b_eff, tol_pu, max_iter)
+            converged = solver.converged
     p = solver.p
     if not converged:
         p = _blend_to_feasible(p, p_safe, st, m, s[live], a_eff[live], b_eff[live])
     y = np.zeros(s.shape[0])
     y[live[solver.active]] = solver.y
     return FilterQPResult(p, True, relaxed, a_eff, b_eff, y, solver.changes, converged)
+
+
+def _run_active_set(r, lo, hi, w, st, m, s, a, b, tol_pu, max_iter):
+    """The active-set method on the rows that can bind somewhere in the box ``[lo, hi]``."""
+    n_lo = np.bincount(st, weights=lo, minlength=m)
+    n_hi = np.bincount(st, weights=hi, minlength=m)
+    row_min = np.minimum(s * n_lo, s * n_hi).sum(axis=1)
+    row_max = np.maximum(s * n_lo, s * n_hi).sum(axis=1)
+    live = np.flatnonzero((row_min < a - tol_pu) | (row_max > b + tol_pu))
+    solver = _ActiveSet(np.minimum(np.maximum(r, lo), hi), lo, hi, w, st, m, s[live], a[live], b[live], tol_pu)
+    solver.converged = solver.run(max_iter)
+    return solver, live
 
 
 class _ActiveSet:

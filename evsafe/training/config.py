@@ -11,7 +11,7 @@ An experiment file (see ``experiments/*.yaml``) has these top-level keys, each o
       sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit_fraction: 0.1}
       sac: {..., cost_penalty_mu: 10.0}
       ddpg: {..., action_noise_sigma: 0.1, cost_penalty_mu: 10.0}
-    safety_filter: {enabled: false, margin_pu: 1.0e-4, ...}  # evsafe.safety.SafetyFilterConfig
+    safety_filter: {enabled: false, ac_flows: 4, ...}  # evsafe.safety.SafetyFilterConfig
 
 What each algorithm is (class, built-in hyperparameters, env wrapper, action noise, who logs
 the cost) is one table, :data:`ALGO_TABLE`. Scenario data is set in ``data:`` only; the env
