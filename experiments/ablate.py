@@ -41,6 +41,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "lambda_init_10": {"algos": {"sacl": {"lambda_init": 10.0, "lambda_lr": 0.01}}},
     "demos_oracle": {"train": {"demonstrations": "oracle"}},
     "demos_oracle_lambda_lr_0.01": {"train": {"demonstrations": "oracle"}, "algos": {"sacl": {"lambda_lr": 0.01}}},
+    "demos_oracle_warm": {"train": {"demonstrations": "oracle", "demo_critic_steps": 8000},
+                          "algos": {a: {"learning_starts": 0} for a in ("sac", "sacl", "ddpg")}},
 }
 
 

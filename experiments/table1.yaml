@@ -35,7 +35,7 @@ data:
   preset: stressed
   n_days: null
   split_seed: 0
-  validation_days: 0
+  validation_days: 12
 train:
   episodes: 200
   timesteps: null
@@ -44,6 +44,11 @@ train:
   checkpoint_every_episodes: 10
   n_envs: 4
   energy_credit_aud_per_kwh: 0.26
+  demonstrations: none
+  demo_bc_steps: 2000
+  demo_critic_steps: 2000
+  demo_cache_dir: null
+  select_model: validation
 algos:
   sacl:
     learning_rate: 0.0003

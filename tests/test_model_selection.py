@@ -48,7 +48,8 @@ def test_selected_model_is_the_best_evaluated_one_and_the_last_is_kept(algo, tmp
                                    "select_model": "validation"}, **SMALL)
     run = train(config, tmp_path / algo)
     status = json.loads((run / "run.json").read_text())
-    curve = pd.read_csv(run / "learning_curve.csv")
+    curve = pd.read_csv(run / "validation_curve.csv")
+    assert len(pd.read_csv(run / "learning_curve.csv")) == len(curve)  # the test-day curve beside it
     assert {"model.zip", "final_model.zip", "best_model.zip"} <= {p.name for p in run.iterdir()}
     # the recorded choice is the minimum of the learning-curve rows by the algorithm's objective
     n_days = len(build_scenarios(config).days("test"))

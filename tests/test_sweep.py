@@ -14,7 +14,7 @@ from evsafe.training.config import load_config
 
 TINY = {
     # the paper's 20 chargers and 5 days (4 train, 1 test): the reference policies (MPC, AC oracle) stay quick
-    "data": {"preset": "paper", "n_days": 5},
+    "data": {"preset": "paper", "n_days": 5, "validation_days": 1},
     "train": {"episodes": 1, "eval_every_episodes": 0, "checkpoint_every_episodes": 0, "n_envs": 1},
     "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 500}
               for a in ("sacl", "sac", "ddpg")},

@@ -155,9 +155,10 @@ class DataConfig:
         n_days: number of days of the embedded default (``None``: 75, i.e. 60 train + 15 test);
             a smaller set makes smoke runs and tests fast. Not used with data files.
         split_seed: seed of the train/test day split (independent of the RL seed).
-        validation_days: when > 0, train on the train days minus this many and evaluate on
-            those (``ScenarioSet.carve_validation``, seeded by ``split_seed``) instead of the
-            test days: the setting for tuning and ablations, which must not see the test days.
+        validation_days: when > 0, train on the train days minus this many, carved by
+            ``ScenarioSet.carve_validation`` (seeded by ``split_seed``); the model is chosen on
+            them (``train.select_model``), and tuning and ablations score on them, never on the
+            test days. Default 12 of the 60 train days of the embedded default.
     """
 
     dir: str | None = None
@@ -167,7 +168,7 @@ class DataConfig:
     preset: str = DEFAULT_PRESET
     n_days: int | None = None
     split_seed: int = 0
-    validation_days: int = 0
+    validation_days: int = 12
 
     def resolved_files(self) -> dict[str, Path | None]:
         """The three data files to load (``None`` = embedded default); errors name the missing path."""
@@ -248,7 +249,7 @@ class TrainConfig:
     demo_bc_steps: int = 2000
     demo_critic_steps: int = 2000
     demo_cache_dir: str | None = None
-    select_model: str = "final"
+    select_model: str = "validation"
 
 
 def _default_env():

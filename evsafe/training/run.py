@@ -8,8 +8,11 @@ A run folder holds::
     episodes.csv                one row per training episode: reward (AUD), cost, vvn, vva (p.u.), unmet_kwh
     tb/                         TensorBoard event files (SB3 keys plus rollout/ep_vvn_mean, ...)
     checkpoints/                model_<steps>_steps.zip and replay_buffer_<steps>_steps.pkl
-    learning_curve.csv          Table I metrics on the held-out days every train.eval_every_episodes days
-    model.zip                   the final model
+    learning_curve.csv          Table I metrics on the test days every train.eval_every_episodes days
+    validation_curve.csv        the same on the validation days (data.validation_days > 0)
+    model.zip                   the policy the run gives: the final one, or with train.select_model:
+                                validation the best on the validation days (selection_score)
+    best_model.zip, final_model.zip   with train.select_model: validation, the selected and the last policy
 
 ``sac`` and ``ddpg`` are stock SB3 classes trained on the env wrapped with
 :class:`evsafe.algos.CostPenaltyReward`; ``sacl`` is :class:`evsafe.algos.SACLagrangian`
@@ -191,8 +194,10 @@ class LearningCurveCallback(BaseCallback):
     """
 
     def __init__(self, eval_env: gym.Env, days: Sequence[int], csv_path: Path, every: int, steps_per_day: int,
-                 selector: Any = None, best_path: Path | None = None, best_score: Sequence[float] | None = None):
+                 selector: Any = None, best_path: Path | None = None, best_score: Sequence[float] | None = None,
+                 log_prefix: str = "eval"):
         super().__init__()
+        self.log_prefix = log_prefix
         self.eval_env = eval_env
         self.days = list(days)
         self.csv_path = Path(csv_path)
@@ -232,7 +237,7 @@ class LearningCurveCallback(BaseCallback):
             f.write(",".join(f"{row[k]:.10g}" for k in LEARNING_CURVE_COLUMNS) + "\n")
         self._last_row_steps = self.num_timesteps
         for key in LEARNING_CURVE_COLUMNS[2:]:
-            self.logger.record(f"eval/{key}", row[key])
+            self.logger.record(f"{self.log_prefix}/{key}", row[key])
         if self.selector is not None and self.best_path is not None:
             score = tuple(float(x) for x in self.selector(totals))
             if self.best_score is None or score < self.best_score:
@@ -333,25 +338,39 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
     steps_per_day = scenarios.days("train")[0].n_steps
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback(run_dir / "episodes.csv", log_cost=not config.spec.logs_cost)]
     if config.train.eval_every_episodes > 0:
-        n_test = len(scenarios.days("test"))
-        n_eval = n_test if config.train.eval_days is None else min(config.train.eval_days, n_test)
         from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
-        eval_env = EVChargingGridEnv(config=config.env, scenarios=scenarios)
-        if config.safety_filter.enabled:  # the held-out days see the system the run trains: policy + filter
-            from evsafe.safety import SafetyFilter
+        def eval_env(days_of):
+            env = EVChargingGridEnv(config=config.env, scenarios=days_of)
+            if config.safety_filter.enabled:  # the held-out days see the system the run trains: policy + filter
+                from evsafe.safety import SafetyFilter
 
-            eval_env = SafetyFilter(eval_env, config.safety_filter)
-        selection: dict[str, Any] = {}
-        if config.train.select_model == "validation":
-            cost_limit = getattr(model, "cost_limit", None)
-            status = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
-            selection = dict(selector=lambda totals: selection_score(config, totals, n_eval, cost_limit),
-                             best_path=run_dir / "best_model.zip",
-                             best_score=status.get("selection_score") if (run_dir / "best_model.zip").exists() else None)
-        callbacks.append(LearningCurveCallback(eval_env, range(n_eval), run_dir / "learning_curve.csv",
-                                               config.train.eval_every_episodes * steps_per_day, steps_per_day,
-                                               **selection))
+                env = SafetyFilter(env, config.safety_filter)
+            return env
+
+        def n_eval(days_of) -> int:
+            n = len(days_of.days("test"))
+            return n if config.train.eval_days is None else min(config.train.eval_days, n)
+
+        every = config.train.eval_every_episodes * steps_per_day
+        validating = config.data.validation_days > 0
+        # the test days of the full set (Fig. 5); with validation days, `scenarios` is the carved set
+        test_set = build_scenarios(config, carve=False) if validating else scenarios
+        callbacks.append(LearningCurveCallback(eval_env(test_set), range(n_eval(test_set)),
+                                               run_dir / "learning_curve.csv", every, steps_per_day))
+        if validating:  # the validation days (the carved set's test split): model selection
+            selection: dict[str, Any] = {}
+            if config.train.select_model == "validation":
+                cost_limit = getattr(model, "cost_limit", None)
+                status = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
+                n_val = n_eval(scenarios)
+                selection = dict(selector=lambda totals: selection_score(config, totals, n_val, cost_limit),
+                                 best_path=run_dir / "best_model.zip",
+                                 best_score=status.get("selection_score") if (run_dir / "best_model.zip").exists()
+                                 else None)
+            callbacks.append(LearningCurveCallback(eval_env(scenarios), range(n_eval(scenarios)),
+                                                   run_dir / "validation_curve.csv", every, steps_per_day,
+                                                   log_prefix="validation", **selection))
     if config.train.checkpoint_every_episodes > 0:
         callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day))
     return CallbackList(callbacks)
@@ -414,6 +433,7 @@ def resume(run_dir: str | Path, progress_bar: bool = False) -> Path:
     model.load_replay_buffer(found[1])
     _truncate_episodes(run_dir / "episodes.csv", model.num_timesteps)
     _truncate_episodes(run_dir / "learning_curve.csv", model.num_timesteps)
+    _truncate_episodes(run_dir / "validation_curve.csv", model.num_timesteps)
     return _learn(model, config, scenarios, run_dir, int(status["target_timesteps"]), progress_bar, reset=False)
 
 
