@@ -387,18 +387,26 @@ def baseline_policy(name: str):
 
 def evaluate_baseline(name: str, config, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
                       record_steps: bool = False, progress: bool = False,
-                      safety_filter: bool | None = None) -> EvaluationResult:
+                      safety_filter: bool | None = None, days: str = "test") -> EvaluationResult:
     """Evaluate a reference policy on the test days of ``config``'s scenarios; writes the tables.
 
     ``progress=True`` shows a progress bar over the days on stderr (the oracle solves each
     day's LP inside that loop, so the bar covers its solves too). ``safety_filter`` as in
     :func:`evaluate_run` (``None``: the config's ``safety_filter.enabled``); the policy's table
-    row is then named ``<name>+filter``.
+    row is then named ``<name>+filter``. ``days`` as in :func:`evaluate_run`: ``"test"`` (default)
+    the test days of the full scenario set, the ones Table I reports, whatever ``data.validation_days``;
+    ``"validation"`` the validation days carved from its train days.
     """
     from evsafe.training.builders import build_scenarios, reference_env_config
 
+    if days not in ("test", "validation"):
+        raise ValueError(f"evaluate_baseline: days must be 'test' or 'validation', got {days!r}")
+    if days == "validation" and config.data.validation_days <= 0:
+        raise ValueError(f"evaluate_baseline: the config has no validation days (data.validation_days is "
+                         f"{config.data.validation_days})")
     flt = run_filter_config(config, safety_filter)
-    result = evaluate(baseline_policy(name), build_scenarios(config), voltage_model=voltage_model,
+    scenarios = build_scenarios(config, carve=days == "validation")
+    result = evaluate(baseline_policy(name), scenarios, voltage_model=voltage_model,
                       record_steps=record_steps, progress=progress, safety_filter=flt,
                       config=reference_env_config(config))
     if out_dir is not None:

@@ -283,7 +283,7 @@ def idle_safe_days(config: ExperimentConfig) -> np.ndarray:
     from evsafe.evaluation import evaluate, make_eval_env
     from evsafe.training.builders import build_scenarios, reference_env_config
 
-    env = make_eval_env(build_scenarios(config), config=reference_env_config(config))
+    env = make_eval_env(build_scenarios(config, carve=False), config=reference_env_config(config))
     zeros = np.zeros(env.action_space.shape)
     days = evaluate(lambda obs: zeros, env=env).days
     return days.index[days["vvn"] == 0].to_numpy()
