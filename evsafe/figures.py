@@ -228,8 +228,9 @@ def plot_training_violations(curves: dict[str, np.ndarray], path: Path, smooth: 
             ax.plot(np.arange(1, sm.size + 1), sm, style, color=f"C{i}",
                     label=f"{name} ({len(c)} run{'s' if len(c) > 1 else ''}, {c.sum(axis=1).mean():.0f} in total)")
     ax.set_xlabel("training day")
-    ax.set_ylabel(f"voltage violations per day (bus-steps, moving average of {smooth})")
-    ax.set_title("Violations during training, with and without the safety filter")
+    ax.set_ylabel("AC violations per training day (bus-steps)")
+    ax.set_title(f"Violations during training, with and without the safety filter (moving average of {smooth} days)",
+                 fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
