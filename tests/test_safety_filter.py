@@ -184,6 +184,25 @@ def test_ac_day_unfiltered_violates_filtered_safe():
     assert plain.totals["filter_steps"] == 0
 
 
+def test_filtered_days_are_deterministic():
+    """The same day twice behind one filter (its private AC model restarts flat every episode)
+    and in a fresh one: bit-for-bit the same powers and voltages."""
+    day = filter_day(tight=False)
+    env, fresh = SafetyFilter(make_env(day, voltage_model="ac")), SafetyFilter(make_env(day, voltage_model="ac"))
+    runs = []
+    for e in (env, env, fresh):
+        e.reset(options={"day": 0})
+        trace = []
+        for _ in range(N):
+            _, _, term, _, info = e.step(full_power(e.unwrapped))
+            trace.append(np.concatenate([info["charger_kw"], info["voltages"]]))
+            if term:
+                break
+        runs.append(np.stack(trace))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
+
+
 def test_never_increases_a_violation_and_keeps_eqs_1_to_5():
     """Random power requests at many states of a day under AC: the filtered powers' exact AC
     violation (VVN and VVA) is never above the request's, and the powers stay within eqs. (1)-(5)

@@ -204,7 +204,7 @@ class VoltageSafetyFilter:
         self._trial = None
         if base.config.voltage_model != "lindistflow" and self.config.ac_flows > 0:
             self._trial = LightSimAC(base.network, tol_pu=base.config.ac_tol_pu)
-        self._trial_day: tuple[int, str] | None = None
+        self._trial_schedule: Any = None  # the episode the private AC model last solved
         self._zeros_st = np.zeros(base.n_stations)
 
     # --------------------------------------------------------------------------------------
@@ -276,10 +276,9 @@ class VoltageSafetyFilter:
 
     def _trial_voltages(self, env: Any, p_kw: np.ndarray) -> np.ndarray:
         """Exact AC voltages of the step with charger powers ``p_kw``, p.u., on the private model."""
-        day = (env.t, getattr(env.scenario, "name", ""))
-        if env.t == 0 and self._trial_day != day:
-            self._trial.reset()  # deterministic days: flat start at every day's first step
-        self._trial_day = day
+        if self._trial_schedule is not env.schedule:  # a new episode (reset builds a new schedule)
+            self._trial.reset()  # deterministic days: a flat start at every episode
+            self._trial_schedule = env.schedule
         net = self._station_sum(env, p_kw) - env.scenario.pv_kw[env.t]
         return self._trial.voltages(*env.bus_injections(net, env.t))
 
