@@ -15,9 +15,10 @@ the requested ones (least squares, kW) such that the predicted voltage of every 
   power flows of its own per step (lightsim2grid, the judge's model, on a private copy): the first
   at the request (so a request is judged on its own exact voltages), then one at each filtered
   candidate, re-solving the QP with the offset taken there, the oracle's iteration within one
-  step. A candidate whose own AC flow keeps every bus within ``[V_lower, V_upper]`` (except buses
-  whose limit no powers in the box can meet) is *verified*; the verified candidate closest to the
-  request is applied. Under ``voltage_model="lindistflow"`` the prediction is exact and no flow is
+  step. A candidate whose own AC flow keeps every bus :data:`VERIFY_TOL_PU` inside
+  ``[V_lower, V_upper]`` (except buses whose limit no powers in the box can meet) is *verified*;
+  the verified candidate closest to the request is applied (the last candidate, flagged
+  ``filter_verified=False``, if none is). Under ``voltage_model="lindistflow"`` the prediction is exact and no flow is
   run.
 * **What the filter may change (the box).** It only curtails: a charging request ``r > 0`` may be
   lowered toward 0, a discharging (V2G) request ``r < 0`` raised toward 0; it never adds charging
