@@ -13,6 +13,10 @@ from evsafe.grid.stations import PAPER_STATIONS, ChargerLayout, StationSpec
 _LAZY = {
     "RadialNetwork": "evsafe.grid.network",
     "case33bw": "evsafe.grid.network",
+    "NETWORK_NAMES": "evsafe.grid.network",
+    "load_network": "evsafe.grid.network",
+    "check_network_name": "evsafe.grid.network",
+    "radial_net": "evsafe.grid.network",
     "VOLTAGE_MODELS": "evsafe.grid.voltage",
     "LightSimAC": "evsafe.grid.voltage",
     "LinDistFlow": "evsafe.grid.voltage",

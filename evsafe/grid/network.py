@@ -1,4 +1,4 @@
-"""The IEEE 33-bus distribution network (pandapower ``case33bw``) as data.
+"""Radial distribution networks as data: case33bw (default), SimBench MV nets, mv_oberrhein.
 
 Everything the voltage models need is read once from the pandapower net and stored in a
 :class:`RadialNetwork`: per-bus nominal base load (kW / kvar), the radial tree of the
@@ -65,61 +65,129 @@ class RadialNetwork:
     base_q_kvar: np.ndarray
     net: pp.pandapowerNet
 
+    #: per-bus no-load voltage, p.u.: ``v0_pu`` times the off-nominal ratios of the transformers
+    #: on the path from the slack (``v0_pu`` everywhere without transformers or taps)
+    v_noload_pu: np.ndarray | None = None
+    #: pandapower bus index of every bus in the net it was read from (before cleaning)
+    source_bus: np.ndarray | None = None
+    #: the registry name (:data:`NETWORK_NAMES`) or ``"custom"``
+    name: str = "custom"
+    #: per-bus no-load voltage angle, degrees (the transformers' phase shifts; the AC models'
+    #: flat start)
+    angle_noload_deg: np.ndarray | None = None
+
     @classmethod
-    def from_pandapower(cls, net: pp.pandapowerNet) -> RadialNetwork:
-        """Read buses, in-service lines, loads and the external grid of ``net``.
+    def from_pandapower(cls, net: pp.pandapowerNet, name: str = "custom") -> RadialNetwork:
+        """Read a radial pandapower net (see :func:`radial_net` for what is accepted).
+
+        The net is cleaned first (:func:`radial_net`): a copy without out-of-service elements,
+        switches and generators, with buses renumbered ``0 .. n_bus-1``. Each bus's parent branch
+        is a line (r, x in p.u. of ``sn_mva`` and the bus's ``vn_kv``) or a two-winding
+        transformer (short-circuit impedance ``vk`` / ``vkr`` on ``sn_mva``, its off-nominal tap
+        ratio in :attr:`v_noload_pu`).
 
         Raises:
-            ValueError: the net has transformers, several external grids, non-contiguous bus
-                indices, or in-service lines that do not form a tree spanning all buses.
+            ValueError: several or no external grids, a loop (naming the element closing it)
+                or a bus not connected to the external grid (naming it), 3-winding transformers.
         """
+        net, source_bus = radial_net(net)
         n_bus = len(net.bus)
-        if not np.array_equal(net.bus.index.to_numpy(), np.arange(n_bus)):
-            raise ValueError("RadialNetwork: bus indices must be 0 .. n_bus-1")
-        if len(net.ext_grid) != 1:
-            raise ValueError(f"RadialNetwork: expected one ext_grid, found {len(net.ext_grid)}")
-        if len(net.trafo) or len(net.trafo3w):
-            raise ValueError("RadialNetwork: transformers are not supported (single voltage level)")
         slack = int(net.ext_grid.bus.iloc[0])
         v0 = float(net.ext_grid.vm_pu.iloc[0])
         sn_mva = float(net.sn_mva)
-        lines = net.line[net.line.in_service]
         vn_kv = net.bus.vn_kv.to_numpy(dtype=float)
-        z_base = vn_kv[lines.from_bus.to_numpy()] ** 2 / sn_mva
-        par = lines.parallel.to_numpy(dtype=float)
-        r_line = lines.r_ohm_per_km.to_numpy() * lines.length_km.to_numpy() / par / z_base
-        x_line = lines.x_ohm_per_km.to_numpy() * lines.length_km.to_numpy() / par / z_base
-        fb, tb = lines.from_bus.to_numpy(dtype=int), lines.to_bus.to_numpy(dtype=int)
-        if len(lines) != n_bus - 1:
-            raise ValueError(
-                f"RadialNetwork: {len(lines)} in-service lines for {n_bus} buses is not a tree"
-            )
-        adjacency: list[list[tuple[int, int]]] = [[] for _ in range(n_bus)]
-        for k, (a, b) in enumerate(zip(fb, tb, strict=True)):
-            adjacency[a].append((b, k))
-            adjacency[b].append((a, k))
+        # branches: (from, to, r_pu, x_pu, ratio from->to, label); shift[k]: angle shift, degrees
+        branches: list[tuple[int, int, float, float, float, str]] = []
+        shift: list[float] = []
+        for idx, ln in net.line.iterrows():
+            z_base = vn_kv[int(ln.from_bus)] ** 2 / sn_mva
+            r = ln.r_ohm_per_km * ln.length_km / ln.parallel / z_base
+            x = ln.x_ohm_per_km * ln.length_km / ln.parallel / z_base
+            branches.append((int(ln.from_bus), int(ln.to_bus), r, x, 1.0, f"line {idx} ({ln.get('name', '')})"))
+            shift.append(0.0)
+        for idx, tr in net.trafo.iterrows():
+            hv, lv = int(tr.hv_bus), int(tr.lv_bus)
+            par = float(tr.get("parallel", 1) or 1)
+            z = tr.vk_percent / 100.0 * sn_mva / tr.sn_mva * (tr.vn_lv_kv / vn_kv[lv]) ** 2 / par
+            r = tr.vkr_percent / 100.0 * sn_mva / tr.sn_mva * (tr.vn_lv_kv / vn_kv[lv]) ** 2 / par
+            x = float(np.sqrt(max(z * z - r * r, 0.0)))
+            vn_hv, vn_lv = float(tr.vn_hv_kv), float(tr.vn_lv_kv)
+            tap_pos, tap_neutral = tr.get("tap_pos"), tr.get("tap_neutral")
+            step = tr.get("tap_step_percent")
+            if all(v is not None and np.isfinite(v) for v in (tap_pos, tap_neutral, step)):
+                k = 1.0 + (tap_pos - tap_neutral) * step / 100.0
+                if tr.get("tap_side", "hv") == "lv":
+                    vn_lv *= k
+                else:
+                    vn_hv *= k
+            ratio = (vn_hv / vn_kv[hv]) / (vn_lv / vn_kv[lv])  # v_lv = v_hv / ratio at no load
+            branches.append((hv, lv, r, x, ratio, f"trafo {idx} ({tr.get('name', '')})"))
+            sh = tr.get("shift_degree", 0.0)
+            shift.append(float(sh) if sh is not None and np.isfinite(sh) else 0.0)
+        # union-find in element order: the first branch joining two connected buses closes a loop
+        root = list(range(n_bus))
+
+        def find(b: int) -> int:
+            while root[b] != b:
+                root[b] = root[root[b]]
+                b = root[b]
+            return b
+
+        adjacency: list[list[int]] = [[] for _ in range(n_bus)]
+        for k, (a, b, *_rest) in enumerate(branches):
+            ra, rb = find(a), find(b)
+            if ra == rb:
+                raise ValueError(
+                    f"RadialNetwork: the net is meshed: {branches[k][5]} between buses "
+                    f"{source_bus[a]} and {source_bus[b]} closes a loop"
+                )
+            root[ra] = rb
+            adjacency[a].append(k)
+            adjacency[b].append(k)
         parent = np.full(n_bus, -1, dtype=np.int64)
         r_pu, x_pu = np.zeros(n_bus), np.zeros(n_bus)
+        v_noload = np.full(n_bus, v0)
+        angle = np.zeros(n_bus)
         seen = np.zeros(n_bus, dtype=bool)
         seen[slack] = True
         order = [slack]
         for bus in order:  # breadth-first from the substation
-            for child, k in adjacency[bus]:
+            for k in adjacency[bus]:
+                a, b, r, x, ratio, _ = branches[k]
+                child = b if a == bus else a
                 if not seen[child]:
                     seen[child] = True
-                    parent[child], r_pu[child], x_pu[child] = bus, r_line[k], x_line[k]
+                    parent[child], r_pu[child], x_pu[child] = bus, r, x
+                    v_noload[child] = v_noload[bus] / ratio if a == bus else v_noload[bus] * ratio
+                    angle[child] = angle[bus] - shift[k] if a == bus else angle[bus] + shift[k]
                     order.append(child)
         if not seen.all():
-            raise ValueError(f"RadialNetwork: buses {np.flatnonzero(~seen).tolist()} are not connected")
-        loads = net.load[net.load.in_service]
+            island = np.flatnonzero(~seen)
+            raise ValueError(
+                f"RadialNetwork: the net is disconnected: bus {source_bus[island[0]]} (and "
+                f"{len(island) - 1} more) is not connected to the external grid"
+            )
+        loads = net.load
         scale = loads.scaling.to_numpy(dtype=float)
         base_p = np.zeros(n_bus)
         base_q = np.zeros(n_bus)
         np.add.at(base_p, loads.bus.to_numpy(dtype=int), loads.p_mw.to_numpy() * scale * 1e3)
         np.add.at(base_q, loads.bus.to_numpy(dtype=int), loads.q_mvar.to_numpy() * scale * 1e3)
-        for a in (parent, r_pu, x_pu, base_p, base_q):
+        angle += float(net.ext_grid.va_degree.iloc[0]) if "va_degree" in net.ext_grid else 0.0
+        for a in (parent, r_pu, x_pu, base_p, base_q, v_noload, source_bus, angle):
             a.setflags(write=False)
-        return cls(n_bus, slack, v0, sn_mva, parent, r_pu, x_pu, base_p, base_q, net)
+        return cls(n_bus, slack, v0, sn_mva, parent, r_pu, x_pu, base_p, base_q, net,
+                   v_noload, source_bus, name, angle)
+
+    def electrical_depth(self) -> np.ndarray:
+        """Path resistance from the slack to every bus, p.u. (the diagonal of LinDistFlow's R)."""
+        depth = np.zeros(self.n_bus)
+        for m in range(self.n_bus):
+            b = m
+            while b != self.slack_bus:
+                depth[m] += self.r_pu[b]
+                b = int(self.parent[b])
+        return depth
 
     def path_matrix(self) -> np.ndarray:
         """Path incidence ``A``, shape ``(n_bus, n_bus)``: ``A[m, k] = 1`` when the line feeding bus
@@ -163,3 +231,114 @@ def per_bus_load_net(network: RadialNetwork) -> pp.pandapowerNet:
 def non_slack_buses(network: RadialNetwork) -> np.ndarray:
     """Indices of every bus except the slack, ascending."""
     return np.array([b for b in range(network.n_bus) if b != network.slack_bus], dtype=np.int64)
+
+
+def radial_net(net: pp.pandapowerNet) -> tuple[pp.pandapowerNet, np.ndarray]:
+    """A cleaned copy of ``net`` that :class:`RadialNetwork` and the AC models share, and the
+    original pandapower index of each of its buses.
+
+    * out-of-service buses, lines, transformers and loads are dropped;
+    * open line / transformer switches take their element out; closed ones are removed
+      (ideal); buses joined by a closed bus-bus switch are fused into one;
+    * the net's own generation (``sgen``, ``gen``, ``storage``) is removed: evsafe models PV at
+      the stations only, and the base load is the ``load`` table's nominal ``p_mw`` / ``q_mvar``
+      (times ``scaling``);
+    * buses are renumbered ``0 .. n_bus-1`` in their original order.
+
+    Raises:
+        ValueError: not exactly one in-service external grid, or 3-winding transformers.
+    """
+    import pandapower.toolbox as tb
+
+    net = copy.deepcopy(net)
+    eg = net.ext_grid[net.ext_grid.in_service]
+    if len(eg) != 1:
+        raise ValueError(f"RadialNetwork: expected one in-service ext_grid, found {len(eg)}")
+    if len(net.trafo3w) and net.trafo3w.in_service.any():
+        raise ValueError("RadialNetwork: 3-winding transformers are not supported")
+    for table in ("sgen", "gen", "storage", "ext_grid", "load", "line", "trafo", "shunt", "ward", "xward"):
+        df = net[table]
+        if len(df) and "in_service" in df:
+            df.drop(df.index[~df.in_service.astype(bool)], inplace=True)
+    for table in ("sgen", "gen", "storage", "trafo3w"):
+        net[table].drop(net[table].index, inplace=True)
+    sw = net.switch
+    for et, table in (("l", "line"), ("t", "trafo")):
+        open_ = sw[(sw.et == et) & ~sw.closed.astype(bool)].element.unique()
+        net[table].drop([e for e in open_ if e in net[table].index], inplace=True)
+    bus_sw = sw[(sw.et == "b") & sw.closed.astype(bool)]
+    net.switch.drop(net.switch.index, inplace=True)
+    for _, s in bus_sw.iterrows():  # fuse bus-bus couplers: keep the lower-indexed bus
+        a, b = sorted((int(s.bus), int(s.element)))
+        if a != b and b in net.bus.index and a in net.bus.index:
+            tb.fuse_buses(net, a, b, drop=True)
+    oos = net.bus.index[~net.bus.in_service.astype(bool)]
+    if len(oos):
+        tb.drop_buses(net, oos)
+    source_bus = net.bus.index.to_numpy(dtype=np.int64).copy()
+    tb.create_continuous_bus_index(net, start=0)
+    return net, source_bus
+
+
+# --- named networks --------------------------------------------------------------------------
+
+def _simbench(code: str, drop_switch: str) -> pp.pandapowerNet:
+    """A SimBench MV net in its normal switching state, radialised: the MV sectionalizer that
+    couples the two (parallel) HV/MV transformers' busbars is opened, so each transformer feeds
+    its own half of the feeders (loop switches are open already)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import simbench
+
+        net = simbench.get_simbench_net(code)
+    mask = net.switch.name.astype(str).str.contains(drop_switch)
+    net.switch.loc[mask, "closed"] = False
+    return net
+
+
+def _mv_oberrhein() -> pp.pandapowerNet:
+    """pandapower's ``mv_oberrhein`` (loads at their ``scaling``, normal switching state),
+    the feeders of its first substation (``separation_by_sub=True``, the net of transformer 114):
+    the whole net has two external grids."""
+    import warnings
+
+    import pandapower.networks as pn
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        net0, _net1 = pn.mv_oberrhein(separation_by_sub=True)
+    return net0
+
+
+_BUILDERS = {
+    "case33bw": case33bw,
+    "1-MV-semiurb--0-sw": lambda: _simbench("1-MV-semiurb--0-sw", "MV Sectionalizer"),
+    "1-MV-rural--0-sw": lambda: _simbench("1-MV-rural--0-sw", "MV Sectionalizer"),
+    "mv_oberrhein": _mv_oberrhein,
+}
+#: Names :func:`load_network` accepts (``EVChargingGridConfig.network``); ``case33bw`` is the default.
+NETWORK_NAMES: tuple[str, ...] = tuple(_BUILDERS)
+DEFAULT_NETWORK = "case33bw"
+_CACHE: dict[str, RadialNetwork] = {}
+
+
+def check_network_name(name: str, field: str = "network") -> str:
+    """``name`` if it is a known network, else ``ValueError`` naming it and the known ones."""
+    if not isinstance(name, str) or name not in _BUILDERS:
+        raise ValueError(f"{field} must be one of {NETWORK_NAMES}, got {name!r}")
+    return name
+
+
+def load_network(name: str = DEFAULT_NETWORK) -> RadialNetwork:
+    """The named :class:`RadialNetwork` (built once per process, then shared: it is immutable
+    and every voltage model copies the pandapower net it needs).
+
+    Raises:
+        ValueError: unknown name (the message lists :data:`NETWORK_NAMES`).
+    """
+    check_network_name(name)
+    if name not in _CACHE:
+        _CACHE[name] = RadialNetwork.from_pandapower(_BUILDERS[name](), name=name)
+    return _CACHE[name]

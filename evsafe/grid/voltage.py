@@ -97,6 +97,10 @@ class LinDistFlow:
         )
         self._pq = np.zeros(2 * self.n_bus)
         self._slack = network.slack_bus
+        #: no-load voltage per bus (``v0_pu`` times the transformers' off-nominal ratios; ``v0_pu``
+        #: everywhere on case33bw): ``v = v_noload + S_p p + S_q q``
+        self.v_noload_pu = (np.full(self.n_bus, self.v0_pu) if network.v_noload_pu is None
+                            else np.array(network.v_noload_pu, dtype=float))
 
     def voltages(self, p_kw_per_bus: np.ndarray, q_kvar_per_bus: np.ndarray) -> np.ndarray:
         n = self.n_bus
@@ -108,7 +112,7 @@ class LinDistFlow:
         # the slack column of R and X is zero (no line upstream of the substation), so the
         # slack entry of p / q is ignored automatically.
         v = self._m @ pq  # eq. (11), unrolled: v = v0 - (R p + X q) / v0
-        v += self.v0_pu
+        v += self.v_noload_pu
         return v
 
     def reset(self) -> None:
@@ -140,6 +144,10 @@ class LightSimAC:
         self._load_bus = non_slack_buses(network)
         self._mask = np.ones(self._load_bus.shape[0], dtype=bool)
         self._flat = np.full(self.n_bus, network.v0_pu, dtype=np.complex128)
+        if network.v_noload_pu is not None and network.angle_noload_deg is not None:
+            # flat start at the no-load voltages, transformer phase shifts included (a 150 degree
+            # HV/MV shift does not converge from 1 + 0j)
+            self._flat = network.v_noload_pu * np.exp(1j * np.deg2rad(network.angle_noload_deg))
         self._v = self._flat.copy()
         #: Newton-Raphson attempts that had to fall back to a flat start (diagnostic).
         self.n_flat_restarts = 0

@@ -1,0 +1,78 @@
+"""Named radial networks (evsafe.grid.network): construction, refusal of meshed / disconnected
+nets, and the LinDistFlow / AC voltage models against pandapower's runpp on each of them."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from evsafe.grid.network import NETWORK_NAMES, RadialNetwork, case33bw, check_network_name, load_network
+from evsafe.grid.voltage import LightSimAC, LinDistFlow, PandapowerAC
+
+#: max |v_LinDistFlow - v_runpp| (p.u.) at the nominal load x {0.5, 1.0}, per network (measured
+#: values in docs/networks.md; bounds with a margin)
+LIN_BOUND_PU = {"case33bw": 0.008, "1-MV-semiurb--0-sw": 0.006, "1-MV-rural--0-sw": 0.008, "mv_oberrhein": 0.01}
+
+
+def test_registry_names_and_unknown_name():
+    assert NETWORK_NAMES[0] == "case33bw"
+    assert set(LIN_BOUND_PU) == set(NETWORK_NAMES)
+    with pytest.raises(ValueError, match="network must be one of .*'nope'"):
+        check_network_name("nope")
+    with pytest.raises(ValueError, match="nope"):
+        load_network("nope")
+
+
+def test_case33bw_unchanged():
+    nw = load_network("case33bw")
+    assert nw.n_bus == 33 and nw.slack_bus == 0
+    assert np.isclose(nw.base_p_kw.sum(), 3715.0) and np.isclose(nw.base_q_kvar.sum(), 2300.0)
+    assert np.allclose(nw.v_noload_pu, nw.v0_pu)
+    assert np.array_equal(nw.source_bus, np.arange(33))
+    assert nw.parent[1] == 0 and (nw.parent[1:] >= 0).all()
+
+
+def test_meshed_net_is_refused_naming_the_loop():
+    net = case33bw()
+    ties = net.line.index[~net.line.in_service]
+    assert len(ties)  # case33bw's five tie lines, out of service in the normal state
+    net.line.loc[ties[0], "in_service"] = True
+    with pytest.raises(ValueError, match=f"meshed: line {ties[0]} .* closes a loop"):
+        RadialNetwork.from_pandapower(net)
+
+
+def test_disconnected_net_is_refused_naming_an_island_bus():
+    net = case33bw()
+    line = net.line.index[(net.line.from_bus == 17) | (net.line.to_bus == 17)][0]  # 17 is a leaf (bus 18)
+    net.line.loc[line, "in_service"] = False
+    with pytest.raises(ValueError, match="disconnected: bus 17 "):
+        RadialNetwork.from_pandapower(net)
+
+
+def test_simbench_with_parallel_transformers_is_refused_unless_radialised():
+    import simbench
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        net = simbench.get_simbench_net("1-MV-rural--0-sw")
+    with pytest.raises(ValueError, match="meshed: .* closes a loop"):
+        RadialNetwork.from_pandapower(net)
+    nw = load_network("1-MV-rural--0-sw")
+    assert nw.n_bus == len(net.bus) - 1  # the two HV busbars are fused by their closed coupler
+    assert nw.net.trafo.shape[0] == 2 and (nw.parent >= 0).sum() == nw.n_bus - 1
+    assert np.isclose(nw.base_p_kw.sum(), net.load.p_mw.sum() * 1e3)
+    assert len(nw.net.sgen) == 0 and len(nw.net.switch) == 0
+
+
+@pytest.mark.parametrize("name", NETWORK_NAMES)
+def test_voltage_models_match_runpp(name):
+    nw = load_network(name)
+    lin, ac, ref = LinDistFlow(nw), LightSimAC(nw), PandapowerAC(nw)
+    for m in (0.5, 1.0):
+        p, q = nw.base_p_kw * m, nw.base_q_kvar * m
+        v_ref = ref.voltages(p, q)
+        assert (nw.v_noload_pu - v_ref).max() > 0.005  # the load pulls the voltage down
+        assert np.abs(ac.voltages(p, q) - v_ref).max() < 1e-8
+        assert np.abs(lin.voltages(p, q) - v_ref).max() < LIN_BOUND_PU[name]
