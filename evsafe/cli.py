@@ -2,9 +2,9 @@
 
     evsafe train --algo sacl|sac|ddpg [--config FILE] [--seed N] [--timesteps N | --episodes N] [--preset P]
                  [--beta B] [--voltage-model lindistflow|ac] [--safety-filter] [--data-dir DIR] [--out DIR]
-                 [--resume RUN_DIR]
+                 [--network NAME] [--resume RUN_DIR]
     evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--safety-filter | --no-safety-filter] [--out DIR] [--no-progress]
-    evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P]
+    evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P] [--network NAME]
                     [--voltage-model ...] [--safety-filter] [--data-dir DIR] [--out DIR] [--no-progress]
     evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed] [--workers N] [--backend local|ray] [--out DIR]
                      [--no-safety-filter] [--filtered-training-seeds N]
@@ -31,6 +31,7 @@ from pathlib import Path
 
 from evsafe.data.presets import PRESET_NAMES
 from evsafe.evaluation import BASELINE_POLICIES
+from evsafe.grid.network import NETWORK_NAMES
 from evsafe.grid.voltage import TRAINING_VOLTAGE_MODELS, VOLTAGE_MODELS
 from evsafe.training.config import ALGOS, ExperimentConfig, load_config, with_overrides
 
@@ -115,6 +116,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="experiment YAML file (see experiments/)")
+    p.add_argument("--network", choices=NETWORK_NAMES,
+                   help="distribution network (env.network; default: the config's, else case33bw; docs/networks.md)")
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
     _add_preset(p)
     p.add_argument("--out", help="output folder")
@@ -133,6 +136,7 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
         beta=getattr(args, "beta", None), voltage_model=getattr(args, "train_voltage_model", None),
         data_dir=getattr(args, "data_dir", None), preset=getattr(args, "preset", None),
         safety_filter=({} if getattr(args, "safety_filter", None) is None else {"enabled": bool(args.safety_filter)}),
+        env=({} if getattr(args, "network", None) is None else {"network": args.network}),
         source=args.config or "command line")
 
 

@@ -76,3 +76,67 @@ def test_voltage_models_match_runpp(name):
         assert (nw.v_noload_pu - v_ref).max() > 0.005  # the load pulls the voltage down
         assert np.abs(ac.voltages(p, q) - v_ref).max() < 1e-8
         assert np.abs(lin.voltages(p, q) - v_ref).max() < LIN_BOUND_PU[name]
+
+
+# --- station layouts by rule, the env config's network ---------------------------------------
+
+def test_placement_rules():
+    from evsafe.grid.placement import StationRule, candidate_buses, place_buses
+
+    nw = load_network("case33bw")
+    assert place_buses(nw, 4, "weakest").tolist() == [14, 15, 16, 17]  # the end of the longest feeder
+    assert place_buses(nw, 4, "spread").tolist() == [8, 17, 21, 32]  # one per lateral
+    r = place_buses(nw, 4, "random", seed=1)
+    assert r.tolist() == place_buses(nw, 4, "random", seed=1).tolist() and len(set(r.tolist())) == 4
+    sb = load_network("1-MV-semiurb--0-sw")
+    cand = candidate_buses(sb)
+    assert (sb.net.bus.vn_kv.to_numpy()[cand] == 20.0).all() and sb.slack_bus not in cand
+    spread = StationRule(n_stations=20, chargers_per_station=3, placement="spread").place(sb)
+    assert len({s.bus for s in spread}) == 20 and all(s.n_chargers == 3 for s in spread)
+    assert StationRule(n_stations=2, placement="random(7)").seed == 7
+    with pytest.raises(ValueError, match="placement must be one of"):
+        StationRule(n_stations=2, placement="densest")
+    with pytest.raises(ValueError, match="exceeds the 32 candidate buses"):
+        place_buses(nw, 40, "spread")
+    with pytest.raises(ValueError, match=r"unknown rule key\(s\) \['n_chargers'\]"):
+        StationRule.from_mapping({"n_stations": 3, "n_chargers": 2})
+
+
+def test_env_config_network_and_station_rule():
+    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
+
+    assert EVChargingGridConfig().network == "case33bw" and EVChargingGridConfig().stations is None
+    with pytest.raises(ValueError, match="EVChargingGridConfig.network must be one of .*'ieee13'"):
+        EVChargingGridConfig(network="ieee13")
+    cfg = EVChargingGridConfig(network="1-MV-rural--0-sw",
+                               stations={"n_stations": 6, "chargers_per_station": 2, "placement": "weakest"})
+    assert len(cfg.stations) == 6 and all(s.n_chargers == 2 for s in cfg.stations)
+    default = EVChargingGridConfig(network="1-MV-rural--0-sw")  # the preset's stations, re-placed by spread
+    assert len(default.stations) == 4 and default.stations[0].n_chargers == 40
+
+
+def test_cli_network_flag():
+    from evsafe.cli import _config, _parser
+
+    c = _config(_parser().parse_args(["baseline", "uncontrolled", "--network", "1-MV-rural--0-sw"]))
+    assert c.env.network == "1-MV-rural--0-sw" and len(c.env.stations) == 4
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["train", "--network", "nope"])
+
+
+@pytest.mark.parametrize("voltage_model", ["lindistflow", "ac"])
+def test_uncontrolled_day_on_simbench(voltage_model):
+    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+
+    env = EVChargingGridEnv(network="1-MV-rural--0-sw", voltage_model=voltage_model, n_days=2,
+                            stations={"n_stations": 20, "chargers_per_station": 5, "placement": "weakest"})
+    obs, info = env.reset(seed=0, options={"day": 0})
+    assert env.n_bus == 96 and env.n_stations == 20 and obs.shape == env.observation_space.shape
+    done, steps, energy = False, 0, 0.0
+    while not done:
+        obs, reward, done, truncated, info = env.step(np.ones(env.action_space.shape, dtype=np.float32))
+        assert np.isfinite(reward) and info["voltages"].shape == (96,) and not truncated
+        energy += info["ev_kw"].sum() * env.dt_h
+        steps += 1
+    assert steps == env.n_steps and energy > 100.0
+    assert info["voltages"].min() > 0.9

@@ -69,7 +69,7 @@ from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES, get_preset
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
 from evsafe.envs import physics
 from evsafe.envs.schedule import ChargerSchedule, build_charger_schedule
-from evsafe.grid.network import RadialNetwork, case33bw
+from evsafe.grid.network import RadialNetwork
 from evsafe.grid.stations import ChargerLayout, StationSpec
 from evsafe.grid.voltage import VOLTAGE_MODELS, VoltageModel, make_voltage_model
 
@@ -93,7 +93,13 @@ class EVChargingGridConfig:
 
     Attributes:
         stations: station layout; ``None`` = the scenario set's layout (the ``preset``'s for the
-            embedded default). Dicts are accepted and turned into :class:`StationSpec`.
+            embedded default). Dicts are accepted and turned into :class:`StationSpec`. A
+            mapping with ``n_stations`` (or a :class:`evsafe.grid.placement.StationRule`) is a
+            rule, placed on ``network`` here (docs/networks.md). On a network other than
+            case33bw, ``None`` = the preset's stations re-placed by the ``spread`` rule.
+        network: the distribution network, a name of :data:`evsafe.grid.network.NETWORK_NAMES`
+            (``"case33bw"``, ``"1-MV-semiurb--0-sw"``, ``"1-MV-rural--0-sw"``, ``"mv_oberrhein"``);
+            docs/networks.md. A ``network=`` object passed to the env takes precedence.
         voltage_model: ``"lindistflow"`` (eq. 11), ``"ac"`` (lightsim2grid) or ``"pandapower"``.
         v_lower: lower voltage limit ``V_lower``, p.u.
         v_upper: upper voltage limit ``V_upper``, p.u.
@@ -149,6 +155,7 @@ class EVChargingGridConfig:
     """
 
     stations: tuple[StationSpec, ...] | None = None
+    network: str = "case33bw"
     voltage_model: str = "lindistflow"
     v_lower: float = 0.95
     v_upper: float = 1.05
@@ -172,6 +179,20 @@ class EVChargingGridConfig:
     observation: str = "paper"
 
     def __post_init__(self) -> None:
+        from evsafe.grid.network import check_network_name, load_network
+        from evsafe.grid.placement import StationRule
+
+        check_network_name(self.network, field="EVChargingGridConfig.network")
+        rule = self.stations
+        if isinstance(rule, dict) and "bus" not in rule:
+            rule = StationRule.from_mapping(rule)
+        if rule is None and self.network != "case33bw" and self.preset in PRESET_NAMES:
+            specs = get_preset(self.preset).stations
+            rule = tuple(StationSpec(**{**dataclasses.asdict(st), "bus": int(b)}) for st, b in zip(
+                specs, _place(load_network(self.network), len(specs)), strict=True))
+        if isinstance(rule, StationRule):
+            rule = rule.place(load_network(self.network))
+        object.__setattr__(self, "stations", rule)
         if self.stations is not None:
             stations = tuple(StationSpec(**s) if isinstance(s, dict) else s for s in self.stations)
             if not stations:
@@ -229,6 +250,12 @@ class EVChargingGridConfig:
         if unknown:
             raise ValueError(f"EVChargingGridConfig has no field(s) {unknown}; known: {sorted(known)}")
         return dataclasses.replace(self, **changes)
+
+
+def _place(network: RadialNetwork, n: int) -> np.ndarray:
+    from evsafe.grid.placement import place_buses
+
+    return place_buses(network, n, "spread")
 
 
 class _ScenarioList:
@@ -305,7 +332,7 @@ class EVChargingGridEnv(gym.Env):
         scenarios: a ``ScenarioSet`` (anything with ``days(split)`` and ``stations``), a single
             :class:`Scenario`, or a sequence of them (then train = test = that list). ``None``:
             ``ScenarioSet.default(seed=config.scenario_seed)`` (or ``from_files`` when paths are set).
-        network: the radial network; case33bw when ``None``.
+        network: the radial network; ``None``: the config's ``network`` (a name here sets that field).
         render_mode: unused (no rendering); only ``None`` is accepted.
         **kwargs: :class:`EVChargingGridConfig` fields.
 
@@ -327,9 +354,15 @@ class EVChargingGridEnv(gym.Env):
         super().__init__()
         if render_mode is not None:
             raise ValueError(f"render_mode: EVChargingGridEnv does not render, got {render_mode!r}")
+        if isinstance(network, str):  # a network name is the config field (gymnasium.make(..., network=NAME))
+            kwargs["network"], network = network, None
         config = (config or EVChargingGridConfig()).replace(**kwargs) if kwargs else (config or EVChargingGridConfig())
         self.config = config
-        self.network = network or RadialNetwork.from_pandapower(case33bw())
+        if network is None:
+            from evsafe.grid.network import load_network
+
+            network = load_network(config.network)
+        self.network = network
 
         if isinstance(scenarios, Scenario):
             scenarios = _ScenarioList([scenarios])
