@@ -1,0 +1,326 @@
+"""``BatchedEVChargingGrid``: K days of :class:`~evsafe.envs.EVChargingGridEnv` stepped at once.
+
+An SB3 :class:`~stable_baselines3.common.vec_env.VecEnv` whose K sub-environments live in one
+process as arrays with a leading batch axis: the charger physics (eqs. 1-6, the action
+mappings), trading, accounting and the safety cost are array operations over ``(K, ...)``, and
+LinDistFlow is one matrix product ``V = [P Q] M^T + v_noload`` for all K. The exact AC model
+(``voltage_model="ac"``) runs one lightsim2grid solve per sub-environment (each keeps its own
+warm start, as K separate envs do); ``"pandapower"`` likewise.
+
+Contract (tested in ``tests/test_batched_env.py`` against K independent envs to 1e-9):
+
+* sub-environment ``k`` makes exactly the transitions of an ``EVChargingGridEnv`` with the same
+  config, scenarios and network, reset with the same seed / options and given the same actions:
+  observations, rewards, ``terminated`` and every ``info`` key (same names, same values);
+* seeding and reset follow SB3's ``DummyVecEnv``: :meth:`seed` sets ``seed + k`` for the next
+  :meth:`reset`, :meth:`set_options` its options (``{"split", "day"}``); a finished day is reset
+  at once with no options (a random train day from the sub-environment's own RNG), its last
+  observation in ``info["terminal_observation"]`` and ``info["TimeLimit.truncated"] = False``;
+* rewards are float64 (``DummyVecEnv`` rounds them to float32).
+
+Not supported (``ValueError`` / ``NotImplementedError``): the safety filter's ``power_filter``
+hook, days of different lengths or step sizes in one batch, ``render``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from evsafe.envs import physics
+from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
+from evsafe.grid.voltage import make_voltage_model
+
+# per-(step, charger) schedule tables gathered each step
+_SCHEDULE_TABLES = ("connected", "arriving", "departing", "e_arrival_kwh", "e_target_kwh", "capacity_kwh",
+                    "e_min_kwh", "e_max_kwh", "eta_ch", "eta_dis", "departure_step")
+
+
+class BatchedEVChargingGrid(VecEnv):
+    """K sub-environments of :class:`EVChargingGridEnv` as one array-stepped SB3 ``VecEnv``.
+
+    Args:
+        n_envs: K.
+        config, scenarios, network, **kwargs: as for :class:`EVChargingGridEnv` (shared by all K).
+    """
+
+    def __init__(self, n_envs: int, config: EVChargingGridConfig | None = None, scenarios: Any = None,
+                 network: Any = None, **kwargs: Any) -> None:
+        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"BatchedEVChargingGrid: n_envs must be a positive integer, got {n_envs!r}")
+        template = EVChargingGridEnv(config, scenarios=scenarios, network=network, **kwargs)
+        self.template = template
+        self.config = cfg = template.config
+        self.network = template.network
+        self.scenarios = template.scenarios
+        self.render_mode = None
+        k = int(n_envs)
+        self._rows = np.arange(k)
+        self.n_stations, self.n_chargers, self.n_bus = template.n_stations, template.n_chargers, template.n_bus
+        self.n_charger_actions, self.n_trade_actions = template.n_charger_actions, template.n_trade_actions
+        self.obs_slices = template.obs_slices
+        self.charger_station = template.charger_station
+        self._charge_kw, self._discharge_kw = template._charge_kw, template._discharge_kw
+        self._station_of_charger_t = np.ascontiguousarray(template._station_of_charger.T)  # (n_ch, n_st)
+        self._bus_of_station_t = np.ascontiguousarray(template._bus_of_station.T)  # (n_st, n_bus)
+        self._base_p_kw, self._base_q_kvar = template._base_p_kw, template._base_q_kvar
+        self._v_mid, self._v_half_inv = template._v_mid, template._v_half_inv
+        self._obs_er, self._obs_v = template._obs_er, template._obs_v
+        self._extended = cfg.observation == "extended"
+        if self._extended:
+            self._obs_laxity, self._obs_headroom = template._obs_laxity, template._obs_headroom
+        if cfg.voltage_model == "lindistflow":
+            lin = template.voltage_model
+            self._m_t = np.ascontiguousarray(lin._m.T)  # (2 n_bus, n_bus)
+            self._v_noload = lin.v_noload_pu
+            self._models = None
+        else:  # one model (own warm start) per sub-environment
+            extra = {"tol_pu": cfg.ac_tol_pu} if cfg.voltage_model == "ac" else {}
+            self._models = [make_voltage_model(cfg.voltage_model, self.network, **extra) for _ in range(k)]
+        self._day_cache: dict[tuple[str, int], dict[str, Any]] = {}
+        self._np_random: list[np.random.Generator | None] = [None] * k
+        self.n_steps: int | None = None
+        self.dt_h: float | None = None
+        self.t = np.zeros(k, dtype=np.int64)
+        self.split = ["train"] * k
+        self.day_index = np.full(k, -1, dtype=np.int64)
+        self.day_name: list[str | None] = [None] * k
+        self._tables: dict[str, np.ndarray] | None = None
+        self.energy_kwh = np.zeros((k, self.n_chargers))
+        self.voltages_pu = np.full((k, self.n_bus), self.network.v0_pu)
+        self._actions: np.ndarray | None = None
+        super().__init__(k, template.observation_space, template.action_space)
+
+    # --- days ----------------------------------------------------------------------------------
+    def _day(self, split: str, day: int) -> dict[str, Any]:
+        """The per-day tables of ``(split, day)`` (built once with the template env's loader)."""
+        key = (split, day)
+        if key not in self._day_cache:
+            env = self.template
+            env._load_day(env.scenarios.days(split)[day])
+            sch = env.schedule
+            d = {name: np.asarray(getattr(sch, name)) for name in _SCHEDULE_TABLES}
+            d.update(static_obs=env._static_obs, buy=env._buy, sell=env._sell, trade=env._trade, pv=env._pv,
+                     mult=env._mult, inv_capacity=env._inv_capacity, n_steps=env.n_steps, dt_h=env.dt_h,
+                     name=env.scenario.name)
+            if self._extended:
+                d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
+            self._day_cache[key] = d
+        return self._day_cache[key]
+
+    def _reset_one(self, k: int, seed: int | None, options: dict[str, Any] | None) -> dict[str, Any]:
+        """Reset sub-environment ``k`` exactly as ``EVChargingGridEnv.reset(seed=, options=)``."""
+        if seed is not None:
+            self._np_random[k], _ = seeding.np_random(seed)
+        elif self._np_random[k] is None:
+            self._np_random[k], _ = seeding.np_random()
+        options = dict(options or {})
+        unknown = set(options) - {"split", "day"}
+        if unknown:
+            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'split', 'day')")
+        split = options.get("split", "train")
+        days = self.scenarios.days(split)
+        if "day" in options:
+            day = options["day"]
+            if isinstance(day, bool) or not isinstance(day, (int, np.integer)) or not 0 <= day < len(days):
+                raise ValueError(f"reset options: day must be an int in [0, {len(days)}) for split {split!r}, got {day!r}")
+            day = int(day)
+        else:
+            day = int(self._np_random[k].integers(len(days)))
+        d = self._day(split, day)
+        if self._tables is None:
+            self.n_steps, self.dt_h = d["n_steps"], d["dt_h"]
+            self._tables = {name: np.zeros((self.num_envs, *np.shape(v)), dtype=np.asarray(v).dtype)
+                            for name, v in d.items() if isinstance(v, np.ndarray)}
+        elif d["n_steps"] != self.n_steps or d["dt_h"] != self.dt_h:
+            raise ValueError(f"BatchedEVChargingGrid: day {d['name']!r} has {d['n_steps']} steps of {d['dt_h']} h, "
+                             f"the batch {self.n_steps} of {self.dt_h} h (all days must match)")
+        for name, table in self._tables.items():
+            table[k] = d[name]
+        self.split[k], self.day_index[k], self.day_name[k] = split, day, d["name"]
+        self.t[k] = 0
+        tb = self._tables
+        self.energy_kwh[k] = np.where(tb["arriving"][k, 0], tb["e_arrival_kwh"][k, 0], 0.0)
+        if self._models is not None:
+            self._models[k].reset()
+        rows = np.array([k])
+        self.voltages_pu[k] = self._voltages(-tb["pv"][rows, 0], rows)[0]
+        return {"day": d["name"], "day_index": day, "split": split, "voltages": self.voltages_pu[k].copy()}
+
+    def _voltages(self, station_net_kw: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Bus voltages ``(len(rows), n_bus)`` for the stations' net power of sub-envs ``rows``."""
+        tb = self._tables
+        m = tb["mult"][rows, self.t[rows]][:, None]
+        p = self._base_p_kw * m + station_net_kw @ self._bus_of_station_t
+        q = self._base_q_kvar * m
+        if self._models is None:
+            v = np.hstack([p, q]) @ self._m_t  # eq. (11) for every sub-env at once
+            v += self._v_noload
+            return v
+        return np.stack([self._models[k].voltages(p[i], q[i]) for i, k in enumerate(rows)])
+
+    def _observations(self, rows: np.ndarray) -> np.ndarray:
+        tb, t, e = self._tables, self.t[rows], self.energy_kwh[rows]
+        obs = tb["static_obs"][rows, t].copy()
+        target = tb["e_target_kwh"][rows, t]
+        inv_cap = tb["inv_capacity"][rows, t]
+        obs[:, self._obs_er] = np.maximum(target - e, 0.0) * inv_cap
+        obs[:, self._obs_v] = (self.voltages_pu[rows] - self._v_mid) * self._v_half_inv
+        if self._extended:
+            gap = target - e
+            laxity = ((tb["steps_left"][rows, t] - np.maximum(gap, 0.0) * tb["inv_full_step_kwh"][rows, t])
+                      * (1.0 / self.n_steps))
+            obs[:, self._obs_laxity] = np.clip(laxity, -1.0, 1.0)
+            obs[:, self._obs_headroom] = np.maximum(-gap, 0.0) * inv_cap
+        return obs
+
+    # --- VecEnv API ----------------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        for k in range(self.num_envs):
+            self.reset_infos[k] = self._reset_one(k, self._seeds[k], self._options[k])
+        self._reset_seeds()
+        self._reset_options()
+        return self._observations(self._rows)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        if self._tables is None:
+            raise RuntimeError("BatchedEVChargingGrid.step called before reset")
+        cfg, tb, rows, t, dt = self.config, self._tables, self._rows, self.t, self.dt_h
+        k_envs, n_ca, n_ta = self.num_envs, self.n_charger_actions, self.n_trade_actions
+        a = np.asarray(self._actions, dtype=np.float64).reshape(k_envs, -1)
+        if a.shape[1] != n_ca + n_ta:
+            raise ValueError(f"actions must have shape ({k_envs}, {n_ca + n_ta}), got {np.shape(self._actions)}")
+        a_abs_max = np.abs(a).max(axis=1)
+        if not np.isfinite(a_abs_max).all():
+            raise ValueError("actions contain non-finite values")
+        a_ch, a_tr = a[:, :n_ca], a[:, n_ca:]
+        if cfg.action_granularity == "station":
+            a_ch = a_ch[:, self.charger_station]
+        elif cfg.action_granularity == "fleet":
+            a_ch = np.repeat(a_ch[:, :1], self.n_chargers, axis=1)
+        buy, sell, trade_price = tb["buy"][rows, t], tb["sell"][rows, t], tb["trade"][rows, t]
+        if n_ta == 0:
+            a_tr = np.repeat(physics.greedy_trade_action(buy, sell)[:, None], self.n_stations, axis=1)
+        e = self.energy_kwh
+        g = {name: tb[name][rows, t] for name in _SCHEDULE_TABLES}
+        eta_ch, eta_dis = g["eta_ch"], g["eta_dis"]
+        p_req = physics.action_to_power_kw(a_ch, self._charge_kw, self._discharge_kw)
+        lower, upper = physics.feasible_power_bounds_kw(e, g["e_min_kwh"], g["e_max_kwh"], eta_ch, eta_dis,
+                                                        g["connected"], self._charge_kw, self._discharge_kw, dt)
+        p_kw, clipped_kw = physics.project_power_kw(p_req, lower, upper)
+        deadline_shift_kw = np.zeros(k_envs)
+        if cfg.action_mode != "power":
+            p_power_mode = p_kw
+            a_dl = np.clip(a_ch, -1.0, 1.0)
+            if cfg.action_mode == "deadline_g2v":
+                a_dl = 0.5 * (a_dl + 1.0)
+            p_kw, _ = physics.deadline_power_kw(a_dl, e, g["e_target_kwh"],
+                                                np.maximum(g["departure_step"] - t[:, None], 1),
+                                                lower, upper, self._charge_kw, eta_ch, eta_dis, dt)
+            deadline_shift_kw = np.abs(p_kw - p_power_mode).sum(axis=1)
+            clipped_kw = np.maximum(np.abs(a_ch) - 1.0, 0.0) * np.where(a_ch >= 0, self._charge_kw, self._discharge_kw)
+        delta_e = physics.battery_energy_change_kwh(p_kw, eta_ch, eta_dis, dt)
+        e_new = e + delta_e
+        degradation = cfg.kappa_batt * 0.5 * (np.abs(delta_e) / g["capacity_kwh"]).sum(axis=1) / cfg.cycle_life
+
+        pv_kw = tb["pv"][rows, t]
+        ev_kw = p_kw @ self._station_of_charger_t
+        net_kw = ev_kw - pv_kw
+        fraction = 0.5 * (a_tr + 1.0)
+        trade_action_clipped = np.zeros(k_envs)
+        over = a_abs_max > 1.0
+        if over.any():
+            clipped_fraction = np.minimum(np.maximum(fraction, 0.0), 1.0)
+            trade_action_clipped = np.where(over, np.abs(fraction - clipped_fraction).sum(axis=1), 0.0)
+            fraction = np.where(over[:, None], clipped_fraction, fraction)
+        offer = fraction * np.maximum(-net_kw, 0.0)
+        bid = fraction * np.maximum(net_kw, 0.0)
+        total_offer, total_bid = offer.sum(axis=1), bid.sum(axis=1)
+        matched = np.minimum(total_offer, total_bid)
+        ok = matched > 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            trade_kw = np.where(ok[:, None], bid * (matched / total_bid)[:, None] - offer * (matched / total_offer)[:, None], 0.0)
+        matched = np.where(ok, matched, 0.0)
+        import_kw, export_kw = physics.grid_exchange_kw(net_kw, trade_kw)
+        energy_cost = (import_kw * buy[:, None] - export_kw * sell[:, None]).sum(axis=1) * dt
+        departing = g["departing"]
+        unmet_kwh = (np.maximum(g["e_target_kwh"] - e_new, 0.0) * departing).sum(axis=1)
+        unmet_penalty = cfg.sigma * unmet_kwh
+
+        v = self._voltages(net_kw, rows)
+        vvn = np.count_nonzero(v > cfg.v_upper, axis=1) + np.count_nonzero(v < cfg.v_lower, axis=1)
+        vva = (np.maximum(v - cfg.v_upper, 0.0) + np.maximum(cfg.v_lower - v, 0.0)).sum(axis=1)
+        cost = cfg.beta * vvn + (1.0 - cfg.beta) * vva
+        reward = -(energy_cost + degradation + unmet_penalty)
+        station_cost = (import_kw * buy[:, None] - export_kw * sell[:, None] + trade_kw * trade_price[:, None]) * dt
+        ev_energy = e_new * g["connected"]
+
+        scalars = {"cost": cost, "vvn": vvn, "vva": vva, "energy_cost": energy_cost, "degradation_cost": degradation,
+                   "unmet_kwh": unmet_kwh, "unmet_penalty": unmet_penalty, "trade_kwh": matched * dt}
+        scalars = {name: val.tolist() for name, val in scalars.items()}
+        clipped_sum = clipped_kw.sum(axis=1).tolist()
+        shift, tclip = deadline_shift_kw.tolist(), trade_action_clipped.tolist()
+        buy_l, sell_l, trade_l, t_l = buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist()
+        infos = []
+        for k in range(k_envs):
+            infos.append({
+                "cost": scalars["cost"][k], "vvn": scalars["vvn"][k], "vva": scalars["vva"][k],
+                "energy_cost": scalars["energy_cost"][k], "degradation_cost": scalars["degradation_cost"][k],
+                "unmet_kwh": scalars["unmet_kwh"][k], "unmet_penalty": scalars["unmet_penalty"][k],
+                "trade_kwh": scalars["trade_kwh"][k], "trade_kw": trade_kw[k], "grid_import_kw": import_kw[k],
+                "grid_export_kw": export_kw[k], "pv_kw": pv_kw[k], "ev_kw": ev_kw[k], "station_net_kw": net_kw[k],
+                "station_cost_aud": station_cost[k], "charger_kw": p_kw[k], "ev_energy_kwh": ev_energy[k],
+                "battery_delta_kwh": delta_e[k], "departing": departing[k], "clipped_kw": clipped_sum[k],
+                "clipped_kw_per_charger": clipped_kw[k], "deadline_shift_kw": shift[k],
+                "trade_action_clipped": tclip[k], "voltages": v[k], "buy_aud_per_kwh": buy_l[k],
+                "sell_aud_per_kwh": sell_l[k], "trade_aud_per_kwh": trade_l[k], "step": t_l[k],
+            })
+
+        t_next = t + 1
+        self.t = t_next
+        self.energy_kwh = np.where(tb["arriving"][rows, t_next], tb["e_arrival_kwh"][rows, t_next],
+                                   e_new * (1.0 - departing))
+        self.voltages_pu = v.copy()  # info["voltages"] keeps v; an auto-reset rewrites rows of this
+        obs = self._observations(rows)
+        dones = t_next >= self.n_steps
+        for k in np.flatnonzero(dones):
+            infos[k]["TimeLimit.truncated"] = False
+            infos[k]["terminal_observation"] = obs[k].copy()
+            self.reset_infos[k] = self._reset_one(int(k), None, None)
+        if dones.any():
+            obs[dones] = self._observations(np.flatnonzero(dones))
+        for k in np.flatnonzero(~dones):
+            infos[k]["TimeLimit.truncated"] = False
+        return obs, reward, dones, infos
+
+    def close(self) -> None:
+        self._day_cache.clear()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None] * len(self._indices(indices))
+        value = getattr(self.template, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise NotImplementedError("BatchedEVChargingGrid: sub-environments share one template; set_attr is not supported")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise NotImplementedError("BatchedEVChargingGrid: env_method is not supported (no per-env objects)")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices) -> Sequence[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices

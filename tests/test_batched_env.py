@@ -1,0 +1,73 @@
+"""BatchedEVChargingGrid (evsafe.envs.batched) against K independent EVChargingGridEnvs stepped
+the way SB3's DummyVecEnv steps them: same seeds, same actions, same transitions (to 1e-9)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from evsafe.envs import BatchedEVChargingGrid, EVChargingGridEnv
+
+TRAINING = {"action_mode": "deadline_g2v", "action_granularity": "station", "trading": "greedy",
+            "observation": "extended"}
+PAPER = {"action_mode": "power", "action_granularity": "charger", "trading": "agent", "observation": "paper"}
+
+
+def _compare(n_envs, n_steps, seed=3, action_scale=1.0, **config):
+    batched = BatchedEVChargingGrid(n_envs, n_days=5, **config)
+    refs = [EVChargingGridEnv(batched.config, scenarios=batched.scenarios, network=batched.network)
+            for _ in range(n_envs)]  # the same config, days and network, built independently
+    batched.seed(seed)
+    obs = batched.reset()
+    ref_obs = np.stack([env.reset(seed=seed + k)[0] for k, env in enumerate(refs)])
+    np.testing.assert_allclose(obs, ref_obs, rtol=0, atol=1e-6)
+    assert obs.dtype == np.float32 and obs.shape == (n_envs, *batched.observation_space.shape)
+    rng = np.random.default_rng(seed)
+    n_done = 0
+    for _ in range(n_steps):
+        actions = rng.uniform(-action_scale, action_scale, size=(n_envs, batched.action_space.shape[0]))
+        obs, rewards, dones, infos = batched.step(actions)
+        for k, env in enumerate(refs):
+            o, r, term, trunc, info = env.step(actions[k])
+            assert dones[k] == term and not trunc
+            assert abs(rewards[k] - r) < 1e-9
+            assert set(infos[k]) - {"terminal_observation", "TimeLimit.truncated"} == set(info)
+            for key, value in info.items():
+                np.testing.assert_allclose(infos[k][key], value, rtol=0, atol=1e-9, err_msg=key)
+            if term:
+                n_done += 1
+                np.testing.assert_allclose(infos[k]["terminal_observation"], o, rtol=0, atol=1e-6)
+                assert infos[k]["TimeLimit.truncated"] is False
+                o, _ = env.reset()
+            np.testing.assert_allclose(obs[k], o, rtol=0, atol=1e-6)
+    return n_done
+
+
+def test_training_formulation_matches_independent_envs_across_auto_reset():
+    assert _compare(3, 96 + 20, **TRAINING) == 3  # every sub-env finished a day and auto-reset
+
+
+def test_paper_formulation_with_clipped_actions():
+    _compare(2, 60, action_scale=1.3, **PAPER)
+
+
+def test_ac_per_env():
+    _compare(2, 12, voltage_model="ac", **TRAINING)
+
+
+def test_simbench_network_with_station_rule():
+    _compare(2, 24, network="1-MV-rural--0-sw",
+             stations={"n_stations": 8, "chargers_per_station": 3, "placement": "spread"}, **TRAINING)
+
+
+def test_options_and_sb3_api():
+    env = BatchedEVChargingGrid(2, n_days=5, **TRAINING)
+    env.set_options({"split": "test", "day": 0})
+    env.reset()
+    assert env.split == ["test", "test"] and env.day_index.tolist() == [0, 0]
+    assert env.reset_infos[0]["split"] == "test"
+    assert env.get_attr("n_stations") == [4, 4] and env.env_is_wrapped(object) == [False, False]
+    with pytest.raises(ValueError, match="actions must have shape"):
+        env.step(np.zeros((2, 99)))
+    with pytest.raises(ValueError, match="n_envs must be a positive integer"):
+        BatchedEVChargingGrid(0)
