@@ -84,7 +84,7 @@ def trial_config(base: ExperimentConfig, algo: str, params: Mapping[str, Any], b
     """``base`` with ``params`` for ``algo``, the budget, validation days and no checkpoints."""
     return with_overrides(
         base, algo=algo, seed=seed, episodes=budget_days, algo_params={algo: params},
-        train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0},
+        train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0, "select_model": "final"},
         data={"validation_days": base.data.validation_days or DEFAULT_VALIDATION_DAYS},
         source=f"tune trial of {algo}")
 

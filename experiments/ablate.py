@@ -56,7 +56,8 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
         ExperimentConfig(), algo=spec["algo"], seed=spec["seed"], episodes=spec["episodes"],
         env=variant.get("env"), data={"validation_days": VALIDATION_DAYS},
         train={"eval_every_episodes": spec.get("eval_every", 0), "checkpoint_every_episodes": 0,
-               **variant.get("train", {})},
+               # the variants are scored on the validation days: no model selection on them
+               "select_model": "final", **variant.get("train", {})},
         algo_params={spec["algo"]: variant.get("algos", {}).get(spec["algo"], {})},
         source=f"variant {spec['variant']}")
     run_dir = Path(spec["out"]) / f"{spec['variant']}_{spec['algo']}_seed{spec['seed']}_{spec['episodes']}d"

@@ -46,7 +46,7 @@ def test_explicit_budget_and_validation(scenarios):
 
 def test_training_uses_and_records_the_resolved_budget(tmp_path):
     config = with_overrides(ExperimentConfig(), episodes=4, preset="paper",
-                            train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0},
+                            train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0, "select_model": "final"},
                             algo_params={"sacl": {"learning_starts": 96, "net_arch": [16, 16], "batch_size": 32}})
     run = train(config, tmp_path / "run")
     recorded = json.loads((run / "run.json").read_text())["cost_limit"]

@@ -37,6 +37,8 @@ def test_selection_score_follows_each_algorithms_objective():
 def test_config_refuses_selection_without_validation_days():
     with pytest.raises(ValueError, match="train.select_model"):
         with_overrides(ExperimentConfig(), train={"select_model": "validation"}, data={"validation_days": 0})
+    with pytest.raises(ValueError, match="eval_every_episodes > 0"):
+        with_overrides(ExperimentConfig(), train={"eval_every_episodes": 0})  # selection is the default
     with pytest.raises(ValueError, match="train.select_model must be one of"):
         with_overrides(ExperimentConfig(), train={"select_model": "best"})
 
@@ -67,7 +69,8 @@ def test_selected_model_is_the_best_evaluated_one_and_the_last_is_kept(algo, tmp
 
 def test_evaluate_run_judges_on_the_test_days_not_the_validation_days(tmp_path):
     config = with_overrides(ExperimentConfig(), algo="sac", episodes=2, source="test",
-                            train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0, "n_envs": 1}, **SMALL)
+                            train={"eval_every_episodes": 0, "checkpoint_every_episodes": 0, "n_envs": 1,
+                                   "select_model": "final"}, **SMALL)
     run = train(config, tmp_path / "run")
     test_result, _ = evaluate_run(run, voltage_model="lindistflow")
     val_result, _ = evaluate_run(run, voltage_model="lindistflow", days="validation")

@@ -15,7 +15,8 @@ from evsafe.training.config import load_config
 TINY = {
     # the paper's 20 chargers and 5 days (4 train, 1 test): the reference policies (MPC, AC oracle) stay quick
     "data": {"preset": "paper", "n_days": 5, "validation_days": 1},
-    "train": {"episodes": 1, "eval_every_episodes": 0, "checkpoint_every_episodes": 0, "n_envs": 1},
+    "train": {"episodes": 1, "eval_every_episodes": 0, "checkpoint_every_episodes": 0, "n_envs": 1,
+              "select_model": "final"},
     "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 500}
               for a in ("sacl", "sac", "ddpg")},
 }
@@ -62,9 +63,9 @@ def test_ray_and_local_backends_write_identical_tables(tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
     config = _config(tmp_path)
     local, ray_out = tmp_path / "local", tmp_path / "ray"
-    reproduce(ReproduceOptions(seeds=1, beta_sweep=False), out_dir=local, base_config=config)
-    reproduce(ReproduceOptions(seeds=1, beta_sweep=False, backend="ray", workers=2), out_dir=ray_out,
-              base_config=config)
+    options = dict(seeds=1, beta_sweep=False, filtered_training_seeds=0)
+    reproduce(ReproduceOptions(**options), out_dir=local, base_config=config)
+    reproduce(ReproduceOptions(**options, backend="ray", workers=2), out_dir=ray_out, base_config=config)
     assert (local / "table1.csv").read_bytes() == (ray_out / "table1.csv").read_bytes()
     runs = pd.read_csv(ray_out / "runs.csv")
     assert (runs["status"] == "ok").all() and len(runs) == 3

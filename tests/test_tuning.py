@@ -21,7 +21,7 @@ def test_trial_config_trains_on_validation_days_only():
     from evsafe.training.run import build_scenarios
 
     scenarios = build_scenarios(config)
-    full = build_scenarios(ExperimentConfig())
+    full = build_scenarios(ExperimentConfig(), carve=False)  # the full set: its test days
     test_names = {s.name for s in full.days("test")}
     assert not test_names & {s.name for s in scenarios.days("train") + scenarios.days("test")}
     assert len(scenarios.days("test")) == config.data.validation_days
