@@ -6,6 +6,8 @@ timed), ``reset`` included whenever a day ends. Every model runs in the same pro
 speed-up is relative to the ``"pandapower"`` model measured in this run.
 
     python experiments/bench_env.py [--steps 20000] [--pandapower-steps 300] [--repeats 3] [--filter-steps 5000]
+    python experiments/bench_env.py --batched-only [--batch-sizes 1 16 64] [--networks case33bw 1-MV-semiurb--0-sw]
+                                    [--batched-steps 20000] [--voltage-models lindistflow]
 
 Prints a markdown table. The best of ``--repeats`` timings is reported (least disturbed by
 other load on the machine). A second table times the env behind the voltage safety filter
@@ -14,18 +16,27 @@ streams: uniform random actions in the paper's mapping, uniform random actions i
 formulation (``deadline_g2v``, one action per station, greedy trading), and every charger at +1
 (uncontrolled charging: the filter acts at every step the grid cannot take it); with the share of
 steps at which the filter changed the powers and its AC flows per step. One process, one core.
+
+A third table (``--batched-steps > 0``) times :class:`evsafe.envs.BatchedEVChargingGrid` in the
+training formulation (``DEFAULT_ENV`` with the chosen voltage model; the networks' default
+station layouts): env steps/s = K x vec-env steps / time, uniform random actions, auto-resets
+included, for every K of ``--batch-sizes`` and network of ``--networks``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+
+# one core: numpy's BLAS must not spread the batched env's small matrix products over threads
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 import platform
 import time
 import warnings
 
 import gymnasium as gym
-import numpy as np
+import numpy as np  # noqa: E402 (after the thread settings)
 
 import evsafe
 from evsafe.data import ScenarioSet
@@ -89,6 +100,36 @@ def filter_rows(scenarios, n_steps: int, repeats: int) -> list[tuple[str, float,
     return rows
 
 
+def batched_steps_per_second(env, n_env_steps: int, seed: int = 0) -> float:
+    """Env steps/s of a :class:`~evsafe.envs.BatchedEVChargingGrid` (K sub-env steps per call)."""
+    k = env.num_envs
+    n_calls = max(n_env_steps // k, 1)
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n_calls, k, env.action_space.shape[0]))
+    env.seed(seed)
+    env.reset()
+    for a in actions[: min(20, n_calls)]:
+        env.step(a)
+    start = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return n_calls * k / (time.perf_counter() - start)
+
+
+def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeats: int):
+    """``(network, n_bus, n_stations, n_chargers, voltage model, K, env steps/s)`` rows."""
+    from evsafe.envs import BatchedEVChargingGrid
+    from evsafe.training.config import DEFAULT_ENV
+
+    rows = []
+    for network in networks:
+        for model in voltage_models:
+            for k in batch_sizes:
+                env = BatchedEVChargingGrid(k, **{**DEFAULT_ENV, "voltage_model": model, "network": network})
+                sps = max(batched_steps_per_second(env, n_env_steps) for _ in range(repeats))
+                rows.append((network, env.n_bus, env.n_stations, env.n_chargers, model, k, sps))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000, help="steps per timing for lindistflow / ac")
@@ -96,8 +137,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--filter-steps", type=int, default=5_000, help="steps per timing behind the safety filter "
                                                                          "(0 skips that table)")
+    parser.add_argument("--batched-steps", type=int, default=20_000,
+                        help="env steps per timing of BatchedEVChargingGrid (0 skips that table)")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 16, 64])
+    parser.add_argument("--networks", nargs="+", default=["case33bw", "1-MV-semiurb--0-sw"])
+    parser.add_argument("--voltage-models", nargs="+", default=["lindistflow"])
+    parser.add_argument("--batched-only", action="store_true", help="only the BatchedEVChargingGrid table")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
+    if args.batched_only:
+        print_batched(args)
+        return
 
     scenarios = ScenarioSet.default(seed=0)
     rows = []
@@ -123,6 +173,18 @@ def main() -> None:
         print("|---|---|---|---|")
         for label, sps, share, flows in filter_rows(scenarios, args.filter_steps, args.repeats):
             print(f"| {label} | {sps:,.0f} | {100 * share:.1f} % | {flows:.2f} |")
+    if args.batched_steps > 0:
+        print_batched(args)
+
+
+def print_batched(args) -> None:
+    print(f"\nBatchedEVChargingGrid env steps/s (training formulation, default scenarios, random actions, "
+          f"best of {args.repeats}; {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs)\n")
+    print("| network | buses | stations | chargers | voltage model | K | env steps/s |")
+    print("|---|---|---|---|---|---|---|")
+    for network, n_bus, n_st, n_ch, model, k, sps in batched_rows(
+            args.networks, args.batch_sizes, args.voltage_models, args.batched_steps, args.repeats):
+        print(f"| {network} | {n_bus} | {n_st} | {n_ch} | {model} | {k} | {sps:,.0f} |")
 
 
 if __name__ == "__main__":

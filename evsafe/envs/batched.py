@@ -154,7 +154,7 @@ class BatchedEVChargingGrid(VecEnv):
     def _voltages(self, station_net_kw: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Bus voltages ``(len(rows), n_bus)`` for the stations' net power of sub-envs ``rows``."""
         tb = self._tables
-        m = tb["mult"][rows, self.t[rows]][:, None]
+        m = tb["mult"][self._index(rows)][:, None]
         p = self._base_p_kw * m + station_net_kw @ self._bus_of_station_t
         q = self._base_q_kvar * m
         if self._models is None:
@@ -163,16 +163,25 @@ class BatchedEVChargingGrid(VecEnv):
             return v
         return np.stack([self._models[k].voltages(p[i], q[i]) for i, k in enumerate(rows)])
 
+    def _index(self, rows: np.ndarray):
+        """Index of step ``t[k]`` of sub-envs ``rows`` into a ``(K, n_steps + 1, ...)`` table: a
+        basic slice (a view, no copy) when they are all of the batch at one step, else fancy."""
+        t = self.t[rows]
+        if len(rows) == self.num_envs and (t == t[0]).all():
+            return (slice(None), int(t[0]))
+        return (rows, t)
+
     def _observations(self, rows: np.ndarray) -> np.ndarray:
         tb, t, e = self._tables, self.t[rows], self.energy_kwh[rows]
-        obs = tb["static_obs"][rows, t].copy()
-        target = tb["e_target_kwh"][rows, t]
-        inv_cap = tb["inv_capacity"][rows, t]
+        ix = self._index(rows)
+        obs = tb["static_obs"][ix].copy()
+        target = tb["e_target_kwh"][ix]
+        inv_cap = tb["inv_capacity"][ix]
         obs[:, self._obs_er] = np.maximum(target - e, 0.0) * inv_cap
         obs[:, self._obs_v] = (self.voltages_pu[rows] - self._v_mid) * self._v_half_inv
         if self._extended:
             gap = target - e
-            laxity = ((tb["steps_left"][rows, t] - np.maximum(gap, 0.0) * tb["inv_full_step_kwh"][rows, t])
+            laxity = ((tb["steps_left"][ix] - np.maximum(gap, 0.0) * tb["inv_full_step_kwh"][ix])
                       * (1.0 / self.n_steps))
             obs[:, self._obs_laxity] = np.clip(laxity, -1.0, 1.0)
             obs[:, self._obs_headroom] = np.maximum(-gap, 0.0) * inv_cap
@@ -205,11 +214,12 @@ class BatchedEVChargingGrid(VecEnv):
             a_ch = a_ch[:, self.charger_station]
         elif cfg.action_granularity == "fleet":
             a_ch = np.repeat(a_ch[:, :1], self.n_chargers, axis=1)
-        buy, sell, trade_price = tb["buy"][rows, t], tb["sell"][rows, t], tb["trade"][rows, t]
+        ix = self._index(rows)  # views into the tables: copy what info keeps (an auto-reset rewrites rows)
+        buy, sell, trade_price = tb["buy"][ix], tb["sell"][ix], tb["trade"][ix]
         if n_ta == 0:
             a_tr = np.repeat(physics.greedy_trade_action(buy, sell)[:, None], self.n_stations, axis=1)
         e = self.energy_kwh
-        g = {name: tb[name][rows, t] for name in _SCHEDULE_TABLES}
+        g = {name: tb[name][ix] for name in _SCHEDULE_TABLES}
         eta_ch, eta_dis = g["eta_ch"], g["eta_dis"]
         p_req = physics.action_to_power_kw(a_ch, self._charge_kw, self._discharge_kw)
         lower, upper = physics.feasible_power_bounds_kw(e, g["e_min_kwh"], g["e_max_kwh"], eta_ch, eta_dis,
@@ -230,7 +240,7 @@ class BatchedEVChargingGrid(VecEnv):
         e_new = e + delta_e
         degradation = cfg.kappa_batt * 0.5 * (np.abs(delta_e) / g["capacity_kwh"]).sum(axis=1) / cfg.cycle_life
 
-        pv_kw = tb["pv"][rows, t]
+        pv_kw = tb["pv"][ix].copy()
         ev_kw = p_kw @ self._station_of_charger_t
         net_kw = ev_kw - pv_kw
         fraction = 0.5 * (a_tr + 1.0)
@@ -250,7 +260,7 @@ class BatchedEVChargingGrid(VecEnv):
         matched = np.where(ok, matched, 0.0)
         import_kw, export_kw = physics.grid_exchange_kw(net_kw, trade_kw)
         energy_cost = (import_kw * buy[:, None] - export_kw * sell[:, None]).sum(axis=1) * dt
-        departing = g["departing"]
+        departing = g["departing"].copy()
         unmet_kwh = (np.maximum(g["e_target_kwh"] - e_new, 0.0) * departing).sum(axis=1)
         unmet_penalty = cfg.sigma * unmet_kwh
 
@@ -285,8 +295,8 @@ class BatchedEVChargingGrid(VecEnv):
 
         t_next = t + 1
         self.t = t_next
-        self.energy_kwh = np.where(tb["arriving"][rows, t_next], tb["e_arrival_kwh"][rows, t_next],
-                                   e_new * (1.0 - departing))
+        ix = self._index(rows)
+        self.energy_kwh = np.where(tb["arriving"][ix], tb["e_arrival_kwh"][ix], e_new * (1.0 - departing))
         self.voltages_pu = v.copy()  # info["voltages"] keeps v; an auto-reset rewrites rows of this
         obs = self._observations(rows)
         dones = t_next >= self.n_steps
