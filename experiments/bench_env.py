@@ -115,7 +115,7 @@ def batched_steps_per_second(env, n_env_steps: int, seed: int = 0) -> float:
     return n_calls * k / (time.perf_counter() - start)
 
 
-def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeats: int):
+def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeats: int, preset: str = "stressed"):
     """``(network, n_bus, n_stations, n_chargers, voltage model, K, env steps/s)`` rows."""
     from evsafe.envs import BatchedEVChargingGrid
     from evsafe.training.config import DEFAULT_ENV
@@ -124,7 +124,8 @@ def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeat
     for network in networks:
         for model in voltage_models:
             for k in batch_sizes:
-                env = BatchedEVChargingGrid(k, **{**DEFAULT_ENV, "voltage_model": model, "network": network})
+                env = BatchedEVChargingGrid(k, **{**DEFAULT_ENV, "voltage_model": model, "network": network,
+                                                  "preset": preset})
                 sps = max(batched_steps_per_second(env, n_env_steps) for _ in range(repeats))
                 rows.append((network, env.n_bus, env.n_stations, env.n_chargers, model, k, sps))
     return rows
@@ -143,6 +144,7 @@ def main() -> None:
     parser.add_argument("--networks", nargs="+", default=["case33bw", "1-MV-semiurb--0-sw"])
     parser.add_argument("--voltage-models", nargs="+", default=["lindistflow"])
     parser.add_argument("--batched-only", action="store_true", help="only the BatchedEVChargingGrid table")
+    parser.add_argument("--preset", default="stressed", help="scenario preset of the batched table (stations)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     if args.batched_only:
@@ -178,12 +180,12 @@ def main() -> None:
 
 
 def print_batched(args) -> None:
-    print(f"\nBatchedEVChargingGrid env steps/s (training formulation, default scenarios, random actions, "
+    print(f"\nBatchedEVChargingGrid env steps/s (training formulation, preset {args.preset}, random actions, "
           f"best of {args.repeats}; {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs)\n")
     print("| network | buses | stations | chargers | voltage model | K | env steps/s |")
     print("|---|---|---|---|---|---|---|")
     for network, n_bus, n_st, n_ch, model, k, sps in batched_rows(
-            args.networks, args.batch_sizes, args.voltage_models, args.batched_steps, args.repeats):
+            args.networks, args.batch_sizes, args.voltage_models, args.batched_steps, args.repeats, args.preset):
         print(f"| {network} | {n_bus} | {n_st} | {n_ch} | {model} | {k} | {sps:,.0f} |")
 
 
