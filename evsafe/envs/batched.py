@@ -40,6 +40,14 @@ _SCHEDULE_TABLES = ("connected", "arriving", "departing", "e_arrival_kwh", "e_ta
                     "e_min_kwh", "e_max_kwh", "eta_ch", "eta_dis", "departure_step")
 
 
+#: ``info`` keys of a step, in ``EVChargingGridEnv.step``'s order
+_INFO_KEYS = ("cost", "vvn", "vva", "energy_cost", "degradation_cost", "unmet_kwh", "unmet_penalty", "trade_kwh",
+              "trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw", "station_cost_aud",
+              "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing", "clipped_kw", "clipped_kw_per_charger",
+              "deadline_shift_kw", "trade_action_clipped", "voltages", "buy_aud_per_kwh", "sell_aud_per_kwh",
+              "trade_aud_per_kwh", "step")
+
+
 class BatchedEVChargingGrid(VecEnv):
     """K sub-environments of :class:`EVChargingGridEnv` as one array-stepped SB3 ``VecEnv``.
 
@@ -272,26 +280,16 @@ class BatchedEVChargingGrid(VecEnv):
         station_cost = (import_kw * buy[:, None] - export_kw * sell[:, None] + trade_kw * trade_price[:, None]) * dt
         ev_energy = e_new * g["connected"]
 
-        scalars = {"cost": cost, "vvn": vvn, "vva": vva, "energy_cost": energy_cost, "degradation_cost": degradation,
-                   "unmet_kwh": unmet_kwh, "unmet_penalty": unmet_penalty, "trade_kwh": matched * dt}
-        scalars = {name: val.tolist() for name, val in scalars.items()}
-        clipped_sum = clipped_kw.sum(axis=1).tolist()
-        shift, tclip = deadline_shift_kw.tolist(), trade_action_clipped.tolist()
-        buy_l, sell_l, trade_l, t_l = buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist()
-        infos = []
-        for k in range(k_envs):
-            infos.append({
-                "cost": scalars["cost"][k], "vvn": scalars["vvn"][k], "vva": scalars["vva"][k],
-                "energy_cost": scalars["energy_cost"][k], "degradation_cost": scalars["degradation_cost"][k],
-                "unmet_kwh": scalars["unmet_kwh"][k], "unmet_penalty": scalars["unmet_penalty"][k],
-                "trade_kwh": scalars["trade_kwh"][k], "trade_kw": trade_kw[k], "grid_import_kw": import_kw[k],
-                "grid_export_kw": export_kw[k], "pv_kw": pv_kw[k], "ev_kw": ev_kw[k], "station_net_kw": net_kw[k],
-                "station_cost_aud": station_cost[k], "charger_kw": p_kw[k], "ev_energy_kwh": ev_energy[k],
-                "battery_delta_kwh": delta_e[k], "departing": departing[k], "clipped_kw": clipped_sum[k],
-                "clipped_kw_per_charger": clipped_kw[k], "deadline_shift_kw": shift[k],
-                "trade_action_clipped": tclip[k], "voltages": v[k], "buy_aud_per_kwh": buy_l[k],
-                "sell_aud_per_kwh": sell_l[k], "trade_aud_per_kwh": trade_l[k], "step": t_l[k],
-            })
+        # one info dict per sub-env, keys in EVChargingGridEnv.step's order; lists of python floats
+        # for its scalars and row views (list(array) iterates in C) for its arrays
+        columns = (
+            cost.tolist(), vvn.tolist(), vva.tolist(), energy_cost.tolist(), degradation.tolist(), unmet_kwh.tolist(),
+            unmet_penalty.tolist(), (matched * dt).tolist(), list(trade_kw), list(import_kw), list(export_kw),
+            list(pv_kw), list(ev_kw), list(net_kw), list(station_cost), list(p_kw), list(ev_energy), list(delta_e),
+            list(departing), clipped_kw.sum(axis=1).tolist(), list(clipped_kw), deadline_shift_kw.tolist(),
+            trade_action_clipped.tolist(), list(v), buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist(),
+        )
+        infos = [dict(zip(_INFO_KEYS, values)) for values in zip(*columns)]
 
         t_next = t + 1
         self.t = t_next
