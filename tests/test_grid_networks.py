@@ -140,3 +140,19 @@ def test_uncontrolled_day_on_simbench(voltage_model):
         steps += 1
     assert steps == env.n_steps and energy > 100.0
     assert info["voltages"].min() > 0.9
+
+
+def test_experiment_config_round_trip_and_gymnasium_make():
+    import gymnasium as gym
+
+    import evsafe
+    from evsafe.training.config import config_from_dict
+
+    raw = {"env": {"network": "1-MV-rural--0-sw",
+                   "stations": {"n_stations": 5, "chargers_per_station": 2, "placement": "random(4)"}}}
+    cfg = config_from_dict(raw)
+    again = config_from_dict(cfg.to_dict())  # the rule is saved as its explicit placement
+    assert again.env.network == "1-MV-rural--0-sw" and again.env.stations == cfg.env.stations
+    assert isinstance(cfg.to_dict()["env"]["stations"], list)
+    env = gym.make(evsafe.ENV_ID, network="1-MV-rural--0-sw", n_days=2, voltage_model="lindistflow")
+    assert env.unwrapped.n_bus == 96 and env.unwrapped.network.name == "1-MV-rural--0-sw"
