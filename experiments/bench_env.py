@@ -23,6 +23,7 @@ station layouts): env steps/s = K x vec-env steps / time, uniform random actions
 included, for every K of ``--batch-sizes`` and network of ``--networks``.
 """
 
+# ruff: noqa: E402  (the imports below come after the BLAS thread settings)
 from __future__ import annotations
 
 import argparse
@@ -36,7 +37,7 @@ import time
 import warnings
 
 import gymnasium as gym
-import numpy as np  # noqa: E402 (after the thread settings)
+import numpy as np
 
 import evsafe
 from evsafe.data import ScenarioSet

@@ -71,3 +71,33 @@ def test_options_and_sb3_api():
         env.step(np.zeros((2, 99)))
     with pytest.raises(ValueError, match="n_envs must be a positive integer"):
         BatchedEVChargingGrid(0)
+
+
+@pytest.mark.parametrize("algo", ["sac", "sacl"])
+def test_training_stack_matches_make_training_env(algo):
+    from evsafe.envs.batched import make_batched_training_env
+    from evsafe.training.config import ExperimentConfig, with_overrides
+    from evsafe.training.run import make_training_env
+
+    config = with_overrides(ExperimentConfig(), algo=algo, env={"voltage_model": "lindistflow"},
+                            data={"n_days": 5}, train={"n_envs": 2})
+    scenarios = EVChargingGridEnv(config.env, n_days=5).scenarios
+    batched, dummy = make_batched_training_env(config, scenarios), make_training_env(config, scenarios)
+    batched.seed(5)
+    dummy.seed(5)
+    np.testing.assert_allclose(batched.reset(), dummy.reset(), atol=1e-6)
+    rng = np.random.default_rng(0)
+    for _ in range(100):  # across the end of the first day (96 steps)
+        actions = rng.uniform(-1, 1, size=(2, batched.action_space.shape[0]))
+        obs, rew, done, infos = batched.step(actions)
+        obs_d, rew_d, done_d, infos_d = dummy.step(actions)
+        np.testing.assert_allclose(obs, obs_d, atol=1e-6)
+        np.testing.assert_allclose(rew, rew_d, rtol=1e-6, atol=1e-6)  # DummyVecEnv keeps float32
+        assert (done == done_d).all()
+        for a, b in zip(infos, infos_d, strict=True):
+            assert set(a) == set(b)
+            for key in ("raw_reward", "energy_credit_aud", "cost"):
+                if key in b:
+                    assert abs(a[key] - b[key]) < 1e-9
+            if "episode" in b:
+                assert abs(a["episode"]["r"] - b["episode"]["r"]) < 1e-3 and a["episode"]["l"] == b["episode"]["l"]

@@ -8,7 +8,13 @@ import warnings
 import numpy as np
 import pytest
 
-from evsafe.grid.network import NETWORK_NAMES, RadialNetwork, case33bw, check_network_name, load_network
+from evsafe.grid.network import (
+    NETWORK_NAMES,
+    RadialNetwork,
+    case33bw,
+    check_network_name,
+    load_network,
+)
 from evsafe.grid.voltage import LightSimAC, LinDistFlow, PandapowerAC
 
 #: max |v_LinDistFlow - v_runpp| (p.u.) at the nominal load x {0.5, 1.0}, per network (measured

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from evsafe.envs import physics
 from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
@@ -180,7 +180,7 @@ class BatchedEVChargingGrid(VecEnv):
         return (rows, t)
 
     def _observations(self, rows: np.ndarray) -> np.ndarray:
-        tb, t, e = self._tables, self.t[rows], self.energy_kwh[rows]
+        tb, e = self._tables, self.energy_kwh[rows]
         ix = self._index(rows)
         obs = tb["static_obs"][ix].copy()
         target = tb["e_target_kwh"][ix]
@@ -289,7 +289,7 @@ class BatchedEVChargingGrid(VecEnv):
             list(departing), clipped_kw.sum(axis=1).tolist(), list(clipped_kw), deadline_shift_kw.tolist(),
             trade_action_clipped.tolist(), list(v), buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist(),
         )
-        infos = [dict(zip(_INFO_KEYS, values)) for values in zip(*columns)]
+        infos = [dict(zip(_INFO_KEYS, values, strict=True)) for values in zip(*columns, strict=True)]
 
         t_next = t + 1
         self.t = t_next
@@ -332,3 +332,58 @@ class BatchedEVChargingGrid(VecEnv):
         if isinstance(indices, int):
             return [indices]
         return indices
+
+
+class BatchedRewardShaping(VecEnvWrapper):
+    """The training reward wrappers of ``evsafe.training.run.make_env`` for a whole batch:
+    :class:`~evsafe.envs.EnergyCreditReward` (``+ price x sum(battery_delta_kwh)``) and then
+    :class:`~evsafe.algos.CostPenaltyReward` (``- mu x cost``), with the same ``info`` entries
+    (``raw_reward``, ``energy_credit_aud``). ``price`` / ``mu`` ``None`` leave that wrapper out."""
+
+    def __init__(self, venv: VecEnv, price_aud_per_kwh: float | None = None, mu: float | None = None) -> None:
+        super().__init__(venv)
+        self.price_aud_per_kwh = None if price_aud_per_kwh is None else float(price_aud_per_kwh)
+        self.mu = None if mu is None else float(mu)
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        rewards = np.asarray(rewards, dtype=np.float64).copy()
+        new_infos = []
+        for k, info in enumerate(infos):
+            raw = float(rewards[k])
+            if self.price_aud_per_kwh is not None:
+                credit = self.price_aud_per_kwh * float(np.sum(info["battery_delta_kwh"]))
+                info = dict(info, raw_reward=float(info.get("raw_reward", raw)), energy_credit_aud=credit)
+                rewards[k] = raw + credit
+            if self.mu is not None:
+                info = dict(info, raw_reward=float(info.get("raw_reward", rewards[k])))
+                rewards[k] = float(rewards[k]) - self.mu * float(info["cost"])
+            new_infos.append(info)
+        return obs, rewards, dones, new_infos
+
+
+def make_batched_training_env(config, scenarios) -> VecEnv:
+    """The batched equivalent of ``evsafe.training.run.make_training_env(config, scenarios)``:
+    ``train.n_envs`` sub-envs of ``config.env`` in a :class:`BatchedEVChargingGrid`, in a
+    ``VecMonitor`` (episode return / length in ``info["episode"]``, as ``Monitor``), with
+    :class:`BatchedRewardShaping` for ``train.energy_credit_aud_per_kwh > 0`` and the penalised
+    algorithms' ``cost_penalty_mu``. For the trainer to call when it should use the batched env
+    (``evsafe train --n-envs K``; not wired yet).
+
+    Raises:
+        ValueError: ``safety_filter.enabled`` (the filter wraps single envs only).
+    """
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    if config.safety_filter.enabled:
+        raise ValueError("make_batched_training_env: the voltage safety filter is not supported by "
+                         "BatchedEVChargingGrid; train behind it with single envs")
+    venv: VecEnv = VecMonitor(BatchedEVChargingGrid(config.train.n_envs, config.env, scenarios=scenarios))
+    price = config.train.energy_credit_aud_per_kwh if config.train.energy_credit_aud_per_kwh > 0 else None
+    mu = float(config.algo_params()["cost_penalty_mu"]) if config.spec.penalised else None
+    if price is not None or mu is not None:
+        venv = BatchedRewardShaping(venv, price, mu)
+    return venv
