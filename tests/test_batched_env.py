@@ -101,3 +101,26 @@ def test_training_stack_matches_make_training_env(algo):
                     assert abs(a[key] - b[key]) < 1e-9
             if "episode" in b:
                 assert abs(a["episode"]["r"] - b["episode"]["r"]) < 1e-3 and a["episode"]["l"] == b["episode"]["l"]
+
+
+def test_sub_envs_at_different_steps():
+    """Sub-envs out of step with each other (one reset mid-day) use the gathered-index path."""
+    batched = BatchedEVChargingGrid(3, n_days=5, **TRAINING)
+    refs = [EVChargingGridEnv(batched.config, scenarios=batched.scenarios, network=batched.network) for _ in range(3)]
+    batched.seed(1)
+    batched.reset()
+    for k, env in enumerate(refs):
+        env.reset(seed=1 + k)
+    rng = np.random.default_rng(1)
+    for step in range(40):
+        if step == 10:  # sub-env 1 starts a test day now; the others go on
+            batched._reset_one(1, 99, {"split": "test", "day": 0})
+            refs[1].reset(seed=99, options={"split": "test", "day": 0})
+        actions = rng.uniform(-1, 1, size=(3, batched.action_space.shape[0]))
+        obs, rewards, _, infos = batched.step(actions)
+        for k, env in enumerate(refs):
+            o, r, _, _, info = env.step(actions[k])
+            assert abs(rewards[k] - r) < 1e-9
+            np.testing.assert_allclose(obs[k], o, atol=1e-6)
+            np.testing.assert_allclose(infos[k]["voltages"], info["voltages"], atol=1e-9)
+    assert batched.t.tolist() == [40, 30, 40]
