@@ -35,7 +35,8 @@ this env and reproduce its cost):
   ``info["station_cost_aud"]``).
 * Safety cost ``info["cost"] = beta VVN + (1 - beta) VVA`` (eqs. 14-16) over all buses, from the
   voltages of this step's power flow.
-* Network: bus consumption = case33bw nominal load (P and Q) x ``base_load_multiplier[t]``
+* Network (``config.network``, case33bw by default; docs/networks.md): bus consumption = the
+  network's nominal load (P and Q) x ``base_load_multiplier[t]``
   plus each station's ``net_kw`` on its bus at unity power factor (EVs and PV draw no
   reactive power). Trading does not change any bus injection.
 
