@@ -72,7 +72,7 @@ class OracleProblem(NamedTuple):
     stations: tuple[StationSpec, ...]
     sensitivity_pu_per_kw: np.ndarray  # (n_bus, n_bus): dv/dp of LinDistFlow
     sensitivity_pu_per_kvar: np.ndarray  # (n_bus, n_bus)
-    v0_pu: float
+    v0_pu: float | np.ndarray  # slack voltage, or per bus the no-load voltage (transformer taps), p.u.
     base_p_kw: np.ndarray  # (n_bus,) nominal base load
     base_q_kvar: np.ndarray  # (n_bus,)
     v_lower_pu: float
@@ -681,7 +681,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     lin = LinDistFlow(base.network)
     return OracleProblem(
         stations=tuple(base.stations), sensitivity_pu_per_kw=lin.sensitivity_pu_per_kw,
-        sensitivity_pu_per_kvar=lin.sensitivity_pu_per_kvar, v0_pu=lin.v0_pu,
+        sensitivity_pu_per_kvar=lin.sensitivity_pu_per_kvar, v0_pu=lin.v_noload_pu,
         base_p_kw=np.asarray(base.network.base_p_kw), base_q_kvar=np.asarray(base.network.base_q_kvar),
         v_lower_pu=cfg.v_lower, v_upper_pu=cfg.v_upper, sigma_aud_per_kwh=cfg.sigma,
         kappa_batt_aud=cfg.kappa_batt, cycle_life=cfg.cycle_life, voltage_limits=voltage_limits,
