@@ -1,7 +1,7 @@
 """Gymnasium environments: ``EVChargingGridEnv`` (registered as ``evsafe/EVChargingGrid-v0``)."""
 
-from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
 from evsafe.envs.batched import BatchedEVChargingGrid
+from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
 from evsafe.envs.wrappers import EnergyCreditReward
 
 __all__ = ["BatchedEVChargingGrid", "EVChargingGridConfig", "EVChargingGridEnv", "EnergyCreditReward"]
