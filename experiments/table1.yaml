@@ -8,6 +8,8 @@
 # (stressed: where safety binds, docs/calibration.md); sacl's cost_limit_fraction: the daily
 # safety-cost budget as a fraction of uncontrolled charging's at the run's beta;
 # train in episodes of one day (96 steps of 0.25 h) over all n_envs copies; energy credit in AUD/kWh.
+# data.validation_days: carved from the train days; train.select_model: validation keeps the policy
+# its own objective prefers on them (evsafe.training.run.selection_score); demonstrations: none | oracle.
 # The paper's own formulation is experiments/table1_paper.yaml.
 algo: sacl
 seed: 0
