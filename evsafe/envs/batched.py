@@ -32,7 +32,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from evsafe.envs import physics
-from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
+from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv, choose_day
 from evsafe.grid.voltage import make_voltage_model
 
 # per-(step, charger) schedule tables gathered each step
@@ -126,19 +126,7 @@ class BatchedEVChargingGrid(VecEnv):
             self._np_random[k], _ = seeding.np_random(seed)
         elif self._np_random[k] is None:
             self._np_random[k], _ = seeding.np_random()
-        options = dict(options or {})
-        unknown = set(options) - {"split", "day"}
-        if unknown:
-            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'split', 'day')")
-        split = options.get("split", "train")
-        days = self.scenarios.days(split)
-        if "day" in options:
-            day = options["day"]
-            if isinstance(day, bool) or not isinstance(day, (int, np.integer)) or not 0 <= day < len(days):
-                raise ValueError(f"reset options: day must be an int in [0, {len(days)}) for split {split!r}, got {day!r}")
-            day = int(day)
-        else:
-            day = int(self._np_random[k].integers(len(days)))
+        split, day = choose_day(self.scenarios, options, self._np_random[k])
         d = self._day(split, day)
         if self._tables is None:
             self.n_steps, self.dt_h = d["n_steps"], d["dt_h"]

@@ -323,6 +323,28 @@ OBS_PV_BOUND = 10.0
 OBS_PRICE_BOUND_AUD_PER_KWH = 1000.0
 
 
+def choose_day(scenarios: Any, options: dict[str, Any] | None, rng: np.random.Generator) -> tuple[str, int]:
+    """The ``(split, day index)`` a reset starts: ``options`` ``{"split": "train" | "test", "day":
+    i}``; without ``"day"`` a day of the split drawn with ``rng``. Shared by
+    :class:`EVChargingGridEnv` and :class:`~evsafe.envs.BatchedEVChargingGrid`.
+
+    Raises:
+        ValueError: an unknown option key, or a day that is not an int index of the split.
+    """
+    options = dict(options or {})
+    unknown = set(options) - {"split", "day"}
+    if unknown:
+        raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'split', 'day')")
+    split = options.get("split", "train")
+    days = scenarios.days(split)
+    if "day" not in options:
+        return split, int(rng.integers(len(days)))
+    day = options["day"]
+    if isinstance(day, bool) or not isinstance(day, (int, np.integer)) or not 0 <= day < len(days):
+        raise ValueError(f"reset options: day must be an int in [0, {len(days)}) for split {split!r}, got {day!r}")
+    return split, int(day)
+
+
 class EVChargingGridEnv(gym.Env):
     """EV charging stations on the IEEE 33-bus network (see the module docstring for the
     observation, action, reward, cost and the timing conventions).
@@ -476,20 +498,8 @@ class EVChargingGridEnv(gym.Env):
         """Start a day. ``options``: ``{"split": "train" | "test", "day": i}``; without ``"day"``
         a day of the split is drawn with the env's RNG (``np_random``)."""
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - {"split", "day"}
-        if unknown:
-            raise ValueError(f"reset options: unknown keys {sorted(unknown)} (known: 'split', 'day')")
-        split = options.get("split", "train")
-        days = self.scenarios.days(split)
-        if "day" in options:
-            day = options["day"]
-            if isinstance(day, bool) or not isinstance(day, (int, np.integer)) or not 0 <= day < len(days):
-                raise ValueError(f"reset options: day must be an int in [0, {len(days)}) for split {split!r}, got {day!r}")
-            day = int(day)
-        else:
-            day = int(self.np_random.integers(len(days)))
-        scenario = days[day]
+        split, day = choose_day(self.scenarios, options, self.np_random)
+        scenario = self.scenarios.days(split)[day]
         self._load_day(scenario)
         self.split, self.day_index = split, day
         self.voltage_model.reset()
