@@ -51,6 +51,9 @@ train:
   demo_critic_steps: 2000
   demo_cache_dir: null
   select_model: validation
+  features: flat
+  features_hidden: 32
+  vec_env: auto
 algos:
   sacl:
     learning_rate: 0.0003

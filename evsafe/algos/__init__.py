@@ -16,6 +16,7 @@ from evsafe.algos.buffers import (
 )
 from evsafe.algos.callbacks import CostEvalCallback
 from evsafe.algos.cost_penalty import CostPenaltyReward
+from evsafe.algos.extractors import StationPoolingExtractor, station_pooling_kwargs
 from evsafe.algos.lagrange import LagrangeConfig, LagrangeMultiplier, LagrangeNetwork
 from evsafe.algos.policies import MultiInputPolicy, SACLagrangianPolicy
 from evsafe.algos.sac_lagrangian import SACLagrangian
@@ -35,5 +36,7 @@ __all__ = [
     "MultiInputPolicy",
     "SACLagrangian",
     "SACLagrangianPolicy",
+    "StationPoolingExtractor",
     "TradeoffCMDP",
+    "station_pooling_kwargs",
 ]

@@ -236,6 +236,15 @@ class TrainConfig:
             that scores best by the algorithm's own objective
             (:func:`evsafe.training.run.selection_score`), the last one kept as
             ``final_model.zip``.
+        features: how the actor and critics read the observation: ``"flat"`` (SB3's
+            ``FlattenExtractor``, the whole flat vector) or ``"station_pooling"``
+            (:class:`evsafe.algos.StationPoolingExtractor`: one MLP shared by every charger,
+            mean-pooled per station, plus the global entries); the same for all algorithms.
+        features_hidden: width of the station-pooling encoder (units per layer and per station).
+        vec_env: how the ``n_envs`` copies are stepped: ``"dummy"`` (SB3 ``DummyVecEnv`` of
+            wrapped ``EVChargingGridEnv``s), ``"batched"`` (:class:`evsafe.envs.BatchedEVChargingGrid`,
+            array-stepped, the same transitions; not with the safety filter) or ``"auto"``
+            (batched when ``n_envs > 1`` and the filter is off, else dummy).
     """
 
     episodes: int = 200
@@ -250,6 +259,15 @@ class TrainConfig:
     demo_critic_steps: int = 2000
     demo_cache_dir: str | None = None
     select_model: str = "validation"
+    features: str = "flat"
+    features_hidden: int = 32
+    vec_env: str = "auto"
+
+
+#: ``train.features`` values.
+FEATURES = ("flat", "station_pooling")
+#: ``train.vec_env`` values.
+VEC_ENVS = ("dummy", "batched", "auto")
 
 
 def _default_env():
@@ -307,6 +325,16 @@ class ExperimentConfig:
             raise ValueError("train.select_model: 'validation' needs data.validation_days > 0 and "
                              f"train.eval_every_episodes > 0, got {self.data.validation_days} and "
                              f"{self.train.eval_every_episodes}")
+        if self.train.features not in FEATURES:
+            raise ValueError(f"train.features must be one of {FEATURES}, got {self.train.features!r}")
+        hidden = self.train.features_hidden
+        if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
+            raise ValueError(f"train.features_hidden must be a positive integer, got {hidden!r}")
+        if self.train.vec_env not in VEC_ENVS:
+            raise ValueError(f"train.vec_env must be one of {VEC_ENVS}, got {self.train.vec_env!r}")
+        if self.train.vec_env == "batched" and self.safety_filter.enabled:
+            raise ValueError("train.vec_env: 'batched' cannot train behind the safety filter "
+                             "(safety_filter.enabled); use 'dummy' or 'auto'")
         for name in ("demo_bc_steps", "demo_critic_steps"):
             value = getattr(self.train, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

@@ -35,7 +35,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from evsafe.training.builders import (  # noqa: F401 (re-exported)
     build_scenarios,
@@ -74,11 +74,30 @@ def make_env(config: ExperimentConfig, scenarios) -> gym.Env:
     return env
 
 
-def make_training_env(config: ExperimentConfig, scenarios) -> gym.Env | DummyVecEnv:
-    """The training env: one wrapped env, or ``train.n_envs`` of them in a ``DummyVecEnv``
-    (SB3 seeds copy ``i`` with ``seed + i``, so the copies draw different days)."""
+def training_vec_env(config: ExperimentConfig) -> str:
+    """``"single"``, ``"dummy"`` or ``"batched"``: how :func:`make_training_env` steps the
+    ``train.n_envs`` copies (``train.vec_env``, with ``"auto"`` resolved: batched when there are
+    several copies and no safety filter)."""
     if config.train.n_envs == 1:
+        return "single"
+    if config.train.vec_env == "auto":
+        return "dummy" if config.safety_filter.enabled else "batched"
+    return config.train.vec_env
+
+
+def make_training_env(config: ExperimentConfig, scenarios) -> gym.Env | VecEnv:
+    """The training env: one wrapped env, or ``train.n_envs`` copies in a ``DummyVecEnv`` of
+    wrapped envs or in one :class:`~evsafe.envs.BatchedEVChargingGrid` with the same reward
+    wrappers (:func:`training_vec_env`). SB3 seeds copy ``i`` with ``seed + i`` in both, so the
+    copies draw the same days either way, and the batched env's transitions equal the single
+    env's (tests/test_batched_env.py)."""
+    kind = training_vec_env(config)
+    if kind == "single":
         return make_env(config, scenarios)
+    if kind == "batched":
+        from evsafe.envs.batched import make_batched_training_env
+
+        return make_batched_training_env(config, scenarios)
     return DummyVecEnv([lambda: make_env(config, scenarios) for _ in range(config.train.n_envs)])
 
 
@@ -102,7 +121,7 @@ def resolved_cost_limit(config: ExperimentConfig, scenarios) -> float:
     return float(params["cost_limit_fraction"]) * uncontrolled_daily_cost(config, scenarios)
 
 
-def build_model(config: ExperimentConfig, env: gym.Env | DummyVecEnv, tensorboard_log: str | None,
+def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log: str | None,
                 scenarios=None) -> BaseAlgorithm:
     """A fresh model of ``config.algo`` with its hyperparameters from ``config.algos``
     (``scenarios``: the run's scenario set, needed for SACL's ``cost_limit_fraction``)."""
@@ -117,6 +136,10 @@ def build_model(config: ExperimentConfig, env: gym.Env | DummyVecEnv, tensorboar
     policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
     policy_kwargs.setdefault("net_arch", list(extra["net_arch"]))
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
+    if config.train.features == "station_pooling":
+        from evsafe.algos.extractors import station_pooling_kwargs
+
+        policy_kwargs.update(station_pooling_kwargs(env, hidden=config.train.features_hidden))
     common = dict(env=env, seed=config.seed, tensorboard_log=tensorboard_log, verbose=0,
                   policy_kwargs=policy_kwargs, device="cpu")
     if spec.action_noise:
