@@ -55,9 +55,15 @@ def test_ac_per_env():
     _compare(2, 12, voltage_model="ac", **TRAINING)
 
 
-def test_simbench_network_with_station_rule():
-    _compare(2, 24, network="1-MV-rural--0-sw",
+@pytest.mark.parametrize("base_load", ["auto", "mix"])  # auto: each load's own SimBench profile
+def test_simbench_network_with_station_rule(base_load):
+    _compare(2, 24, network="1-MV-rural--0-sw", base_load=base_load,
              stations={"n_stations": 8, "chargers_per_station": 3, "placement": "spread"}, **TRAINING)
+
+
+def test_network_base_load_under_ac():
+    _compare(2, 8, network="1-MV-rural--0-sw", voltage_model="ac", base_load="network",
+             stations={"n_stations": 4, "chargers_per_station": 2, "placement": "weakest"}, **TRAINING)
 
 
 def test_options_and_sb3_api():

@@ -162,3 +162,119 @@ def test_experiment_config_round_trip_and_gymnasium_make():
     assert isinstance(cfg.to_dict()["env"]["stations"], list)
     env = gym.make(evsafe.ENV_ID, network="1-MV-rural--0-sw", n_days=2, voltage_model="lindistflow")
     assert env.unwrapped.n_bus == 96 and env.unwrapped.network.name == "1-MV-rural--0-sw"
+
+
+# --- base load: the SimBench nets' own load profiles (base_load: network) ---------------------
+
+def _csv_columns(columns):
+    """Columns of SimBench's LoadProfile.csv, read here with pandas (independently of evsafe's reader)."""
+    import pandas as pd
+
+    from evsafe.data.simbench_profiles import simbench_data_dir
+
+    return pd.read_csv(simbench_data_dir() / "LoadProfile.csv", sep=";", usecols=list(columns))
+
+
+def test_network_base_load_hand_checked_against_the_csv():
+    from evsafe.data import ScenarioSet
+    from evsafe.grid.network import base_load_kw
+
+    net = load_network("1-MV-semiurb--0-sw")
+    day = ScenarioSet.default(seed=0, n_days=2).train[0]  # preset stressed: daily normalisation, peak 0.59
+    d, t = day.simbench_day, 75  # 18:45
+    assert day.name == f"default-{np.datetime64('2016-01-01') + d}"
+    buses, counts = np.unique(net.load_bus, return_counts=True)
+    load = int(np.flatnonzero(net.load_bus == buses[counts == 1][3])[0])  # a bus with one load
+    bus, prof = int(net.load_bus[load]), net.load_profile[load]
+    homes, shops = ("H0-A", "H0-B", "H0-C", "H0-G", "H0-H", "H0-L"), ("G0-A",)
+    csv = _csv_columns([f"{prof}_pload", f"{prof}_qload", *(f"{h}_pload" for h in homes + shops)])
+    mix = (0.6 * np.mean([csv[f"{h}_pload"] / csv[f"{h}_pload"].mean() for h in homes], axis=0)
+           + 0.4 * (csv["G0-A_pload"] / csv["G0-A_pload"].mean()).to_numpy())  # the mix at annual mean 1
+    level = 0.59 / mix[96 * d:96 * (d + 1)].max()  # daily normalisation: the mix peaks at 0.59 on the day
+    pload, qload = csv[f"{prof}_pload"].to_numpy(), csv[f"{prof}_qload"].to_numpy()
+    row = net.net.load.iloc[load]
+    p, q = base_load_kw(net, day, "network")
+    assert p.shape == q.shape == (96, net.n_bus)
+    np.testing.assert_allclose(p[t, bus], level * row.p_mw * 1e3 * pload[96 * d + t] / pload.mean(), rtol=1e-9)
+    np.testing.assert_allclose(q[t, bus], level * row.q_mvar * 1e3 * qload[96 * d + t] / pload.mean(), rtol=1e-9)
+    p_mix, q_mix = base_load_kw(net, day, "mix")  # the mix: nominal x the scenario's multiplier
+    np.testing.assert_array_equal(p_mix[t], net.base_p_kw * day.base_load_multiplier[t])
+    np.testing.assert_array_equal(q_mix[t], net.base_q_kvar * day.base_load_multiplier[t])
+    assert p[:, net.slack_bus].max() == 0.0 and np.isclose(p[t].sum(), p_mix[t].sum(), rtol=0.5)
+
+
+def test_network_base_load_keeps_each_loads_annual_energy_under_annual_normalisation():
+    from evsafe.data.scenario import EVSessions, Scenario
+    from evsafe.data.simbench_profiles import base_load_multiplier
+    from evsafe.grid.network import base_load_kw
+
+    net = load_network("1-MV-rural--0-sw")
+    z = np.zeros(24)
+    total = {"mix": 0.0, "network": 0.0}
+    for d in range(366):  # hourly steps: the resampling is energy preserving
+        day = Scenario(f"d{d}", 1.0, z, z, z, np.zeros((24, 1)), base_load_multiplier(d, 1.0, 0.7, "annual"),
+                       EVSessions.empty(), EVSessions.empty(), simbench_day=d)
+        for mode in total:
+            total[mode] = total[mode] + base_load_kw(net, day, mode)[0].sum(axis=0)
+    np.testing.assert_allclose(total["network"], total["mix"], rtol=1e-9, atol=1e-6)  # kWh per bus and year
+
+
+def test_base_load_option_is_validated():
+    from evsafe.data import ScenarioSet
+    from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
+    from evsafe.grid.network import _BUILDERS, resolve_base_load
+
+    with pytest.raises(ValueError, match=r"EVChargingGridConfig.base_load must be one of \('auto', 'mix', 'network'\)"):
+        EVChargingGridConfig(base_load="simbench")
+    with pytest.raises(ValueError, match="EVChargingGridConfig.base_load = 'network': network 'case33bw' has no load"):
+        EVChargingGridEnv(base_load="network", n_days=2)
+    assert EVChargingGridEnv(n_days=2).base_load == "mix"
+    assert resolve_base_load(load_network("mv_oberrhein"), "auto") == "mix"
+    assert resolve_base_load(load_network("1-MV-rural--0-sw"), "auto") == "network"
+    raw = _BUILDERS["1-MV-rural--0-sw"]()
+    raw.load.loc[raw.load.index[5], "profile"] = "lv_suburb9"
+    bad = RadialNetwork.from_pandapower(raw, name="edited")
+    name = raw.load.name.iloc[5]
+    with pytest.raises(ValueError, match=f"load '{name}' of network 'edited' names the load profile 'lv_suburb9'"):
+        resolve_base_load(bad, "auto")
+    # a scenario that is not a SimBench day cannot take the network's profiles
+    day = ScenarioSet.default(seed=0, n_days=2).train[0]
+    undated = type(day)(**{**{f: getattr(day, f) for f in day.__dataclass_fields__}, "simbench_day": None})
+    env = EVChargingGridEnv(network="1-MV-rural--0-sw", scenarios=[undated], stations=None)
+    with pytest.raises(ValueError, match="has no simbench_day: base_load = 'network'"):
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="simbench_day must be None or an int in"):
+        type(day)(**{**{f: getattr(day, f) for f in day.__dataclass_fields__}, "simbench_day": 366})
+
+
+def test_env_and_oracle_read_the_same_network_base_load():
+    from evsafe.baselines import mpc
+    from evsafe.baselines.oracle_lp import (
+        lindistflow_voltages,
+        oracle_problem_from_env,
+        problem_injections,
+    )
+    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+    from evsafe.grid.network import base_load_kw
+
+    rule = {"n_stations": 6, "chargers_per_station": 2, "placement": "spread"}
+    env = EVChargingGridEnv(network="1-MV-rural--0-sw", n_days=2, stations=rule)
+    env.reset(seed=0, options={"split": "test", "day": 0})
+    assert env.base_load == "network"
+    p, q = base_load_kw(env.network, env.scenario, "network")
+    idle = -env.scenario.pv_kw
+    problem = oracle_problem_from_env(env)
+    inj = problem_injections(env.scenario, problem)
+    lin = LinDistFlow(env.network)
+    v_plan = lindistflow_voltages(env.scenario, problem, np.zeros_like(idle))
+    for t in (0, 40, 75):
+        bp, bq = env.bus_injections(idle[t], t)
+        np.testing.assert_allclose(bp - env._bus_of_station @ idle[t], p[t], rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(bq, q[t])
+        for a, b in zip(inj(idle[t], t), (bp, bq), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(v_plan[t], lin.voltages(p[t], q[t]), rtol=0, atol=1e-12)
+    paper = EVChargingGridEnv(network="1-MV-rural--0-sw", n_days=2, stations=rule, action_mode="power")
+    paper.reset(seed=0)
+    with pytest.raises(ValueError, match="mpc: the env's base load is 'network'"):
+        mpc().begin_day(paper)

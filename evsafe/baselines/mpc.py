@@ -277,6 +277,9 @@ class MPCPolicy:
 
     def begin_day(self, env: Any) -> None:
         require_power_actions(env, "mpc")
+        if getattr(env, "base_load", "mix") != "mix":
+            raise ValueError(f"mpc: the env's base load is {env.base_load!r} (each load's own profile); the MPC "
+                             f"forecasts one base-load multiplier for all buses, so it needs base_load: mix")
         self._env = env
         if self._problem_env is not env:
             self._problem = oracle_problem_from_env(env, voltage_limits=self.voltage_limits)

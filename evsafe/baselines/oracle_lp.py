@@ -84,6 +84,9 @@ class OracleProblem(NamedTuple):
     slack_penalty_aud_per_pu: float = 1e4
     limit_margin_pu: float = 1e-7  # the LP keeps this far inside the limits, so the env's strict
     # comparisons never count a solver-tolerance touch of V_lower as a violation
+    # per-bus base load of a day, (p_kw, q_kvar) each (n_steps, n_bus) (the env's base_load
+    # "network"); None: base_p_kw / base_q_kvar x the scenario's base_load_multiplier ("mix")
+    base_load: Callable[[Scenario], tuple[np.ndarray, np.ndarray]] | None = None
 
 
 class OracleSchedule(NamedTuple):
@@ -212,6 +215,9 @@ def _check_offset(offset: np.ndarray | None, scenario: Scenario, pb: OracleProbl
 
 def _lindistflow_base_pu(scenario: Scenario, pb: OracleProblem) -> np.ndarray:
     """LinDistFlow voltages with every station at 0 kW (base load only), p.u., ``(n_steps, n_bus)`` (eq. 11)."""
+    if pb.base_load is not None:
+        base_p, base_q = pb.base_load(scenario)
+        return pb.v0_pu + base_p @ pb.sensitivity_pu_per_kw.T + base_q @ pb.sensitivity_pu_per_kvar.T
     mult = scenario.base_load_multiplier
     return (pb.v0_pu + np.outer(mult, pb.sensitivity_pu_per_kw @ pb.base_p_kw)
             + np.outer(mult, pb.sensitivity_pu_per_kvar @ pb.base_q_kvar))
@@ -372,12 +378,20 @@ Injections = Callable[[np.ndarray, int], tuple[np.ndarray, np.ndarray]]
 def problem_injections(scenario: Scenario, problem: OracleProblem) -> Injections:
     """The env's injection model (:meth:`~evsafe.envs.EVChargingGridEnv.bus_injections`) rebuilt
     from ``problem`` for ``scenario``'s base-load multiplier: ``p = base_p_kw * mult[t]`` plus each
-    station's net power (kW) on its bus at unity power factor, ``q = base_q_kvar * mult[t]``.
+    station's net power (kW) on its bus at unity power factor, ``q = base_q_kvar * mult[t]``
+    (with ``problem.base_load``: that day's per-bus tables instead of ``base_* x mult``).
 
     Used where no env holds the day (the MPC's forecast days); equal to the env's (tested).
     """
     layout = ChargerLayout.from_stations(problem.stations)
     place = layout.bus_placement_matrix(problem.base_p_kw.shape[0])
+    if problem.base_load is not None:
+        table_p, table_q = problem.base_load(scenario)
+
+        def from_tables(station_net_kw: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
+            return table_p[t] + place @ station_net_kw, table_q[t]
+
+        return from_tables
     base_p, base_q = np.asarray(problem.base_p_kw, float), np.asarray(problem.base_q_kvar, float)
     mult = scenario.base_load_multiplier
 
@@ -673,7 +687,11 @@ def _flush_c_stdout() -> None:
 
 
 def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
-    """The :class:`OracleProblem` of an :class:`~evsafe.envs.EVChargingGridEnv` (its config and network)."""
+    """The :class:`OracleProblem` of an :class:`~evsafe.envs.EVChargingGridEnv` (its config and network,
+    and its per-load base load when its ``base_load`` is ``"network"``)."""
+    import functools
+
+    from evsafe.grid.network import base_load_kw
     from evsafe.grid.voltage import LinDistFlow
 
     base = env.unwrapped
@@ -685,6 +703,8 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
         base_p_kw=np.asarray(base.network.base_p_kw), base_q_kvar=np.asarray(base.network.base_q_kvar),
         v_lower_pu=cfg.v_lower, v_upper_pu=cfg.v_upper, sigma_aud_per_kwh=cfg.sigma,
         kappa_batt_aud=cfg.kappa_batt, cycle_life=cfg.cycle_life, voltage_limits=voltage_limits,
+        base_load=(functools.partial(base_load_kw, base.network, base_load="network")
+                   if getattr(base, "base_load", "mix") == "network" else None),
     )
 
 

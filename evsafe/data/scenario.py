@@ -134,6 +134,10 @@ class Scenario:
         sessions: EVs that got a charger.
         turned_away: EVs that found all chargers of their station busy (``charger == -1``).
         weekday: ``0`` = Monday ... ``6`` = Sunday.
+        simbench_day: the day of the SimBench year 2016 (0 = 1 January) whose base-load mix
+            ``base_load_multiplier`` was made from, or ``None`` (a day not drawn from SimBench);
+            a network's own load profiles are read on this day (``base_load: network``,
+            docs/networks.md). ``ScenarioSet.default`` and ``from_files`` set it.
     """
 
     name: str
@@ -146,8 +150,14 @@ class Scenario:
     sessions: EVSessions
     turned_away: EVSessions
     weekday: int = 0
+    simbench_day: int | None = None
 
     def __post_init__(self) -> None:
+        day = self.simbench_day
+        if day is not None and (isinstance(day, bool) or not isinstance(day, (int, np.integer)) or not 0 <= day < 366):
+            raise ValueError(f"Scenario {self.name!r}: simbench_day must be None or an int in [0, 366), got {day!r}")
+        if day is not None:
+            object.__setattr__(self, "simbench_day", int(day))
         if not (np.isfinite(self.dt_h) and self.dt_h > 0):
             raise ValueError(f"Scenario {self.name!r}: dt_h must be > 0 hours, got {self.dt_h!r}")
         for name in ("buy_aud_per_kwh", "sell_aud_per_kwh", "trade_aud_per_kwh", "base_load_multiplier"):

@@ -203,7 +203,7 @@ class ScenarioSet:
                 name=f"default-{date.isoformat()}", dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
                 trade_aud_per_kwh=trade_aud_per_kwh(buy, sell), pv_kw=pv_kw(d, dt_h, pv_kwp),
                 base_load_multiplier=base_load_multiplier(d, dt_h, peak_load_multiplier, load_normalisation),
-                sessions=sessions, turned_away=away, weekday=date.weekday(),
+                sessions=sessions, turned_away=away, weekday=date.weekday(), simbench_day=d,
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
         source = (
@@ -351,7 +351,7 @@ class ScenarioSet:
                 name=day.isoformat(), dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
                 trade_aud_per_kwh=trade_aud_per_kwh(buy, sell), pv_kw=pv,
                 base_load_multiplier=base_load_multiplier(sb, dt_h, peak_load_multiplier, load_normalisation),
-                sessions=ev, turned_away=away, weekday=day.weekday(),
+                sessions=ev, turned_away=away, weekday=day.weekday(), simbench_day=sb,
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
         source = f"from files, preset {preset!r}, seed {seed}, {len(days)} days {days[0]} .. {days[-1]}: " + "; ".join(notes)

@@ -19,11 +19,17 @@ Base-load mix (a modelling choice, documented in docs/data.md): the household pr
 normalised to an annual mean of 1, averaged within their group, and mixed with energy
 share :data:`HOUSEHOLD_SHARE` households / ``1 - HOUSEHOLD_SHARE`` commercial; the mix is
 then divided by its annual maximum so that its peak quarter-hour is 1.
+
+Per-load profiles (the SimBench networks' own base load, ``base_load: network``,
+docs/networks.md): :func:`load_profile_steps` gives any ``LoadProfile.csv`` profile per unit of
+its own annual mean active power, and :func:`mix_steps` the mix at annual mean 1, the reference
+a scenario's ``base_load_multiplier`` is read against (:func:`evsafe.grid.network.base_load_kw`).
 """
 
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Sequence
 from datetime import date, timedelta
 from functools import lru_cache
 from pathlib import Path
@@ -97,20 +103,93 @@ def read_simbench_columns(filename: str, columns: tuple[str, ...]) -> np.ndarray
 
 
 @lru_cache(maxsize=2)
+def _mix_annual_mean_1() -> np.ndarray:
+    """The household/commercial mix before its peak normalisation: annual mean 1, shape ``(35136,)``."""
+    names = HOUSEHOLD_PROFILES + COMMERCIAL_PROFILES
+    raw = read_simbench_columns("LoadProfile.csv", tuple(f"{p}_pload" for p in names))
+    normalised = raw / raw.mean(axis=0)
+    n_h = len(HOUSEHOLD_PROFILES)
+    mix = HOUSEHOLD_SHARE * normalised[:, :n_h].mean(axis=1) + (1 - HOUSEHOLD_SHARE) * normalised[:, n_h:].mean(axis=1)
+    mix.setflags(write=False)
+    return mix
+
+
+@lru_cache(maxsize=2)
 def base_load_shape() -> np.ndarray:
     """Household/commercial load mix for the SimBench year, peak 1.
 
     Returns:
         read-only array, shape ``(366, 96)``, dimensionless (annual maximum = 1).
     """
-    names = HOUSEHOLD_PROFILES + COMMERCIAL_PROFILES
-    raw = read_simbench_columns("LoadProfile.csv", tuple(f"{p}_pload" for p in names))
-    normalised = raw / raw.mean(axis=0)
-    n_h = len(HOUSEHOLD_PROFILES)
-    mix = HOUSEHOLD_SHARE * normalised[:, :n_h].mean(axis=1) + (1 - HOUSEHOLD_SHARE) * normalised[:, n_h:].mean(axis=1)
+    mix = _mix_annual_mean_1()
     mix = (mix / mix.max()).reshape(SIMBENCH_DAYS, 96)
     mix.setflags(write=False)
     return mix
+
+
+def mix_steps(day_index: int, dt_h: float) -> np.ndarray:
+    """The base-load mix of one SimBench day at annual mean 1 (not peak 1), step means,
+    shape ``(24 / dt_h,)``, dimensionless: the reference that a scenario's
+    ``base_load_multiplier`` is read against by :func:`load_profile_steps`' callers."""
+    steps_per_day(dt_h)
+    simbench_date(day_index)
+    day = _mix_annual_mean_1().reshape(SIMBENCH_DAYS, 96)[day_index]
+    return resample_power_kw(day, SIMBENCH_DT_H, dt_h)
+
+
+@lru_cache(maxsize=1)
+def load_profile_names() -> frozenset[str]:
+    """Names of the load profiles of ``LoadProfile.csv`` (those with both a ``_pload`` and a
+    ``_qload`` column): ``H0-A``, ``G0-M``, ``lv_semiurb4``, ``mv_rural``, ... (96 in simbench 1.6)."""
+    import pandas as pd
+
+    path = simbench_data_dir() / "LoadProfile.csv"
+    if not path.is_file():
+        raise ValueError(f"{path}: SimBench profile file not found")
+    header = set(pd.read_csv(path, sep=";", nrows=0).columns)
+    return frozenset(c[: -len("_pload")] for c in header if c.endswith("_pload") and c[: -len("_pload")] + "_qload" in header)
+
+
+@lru_cache(maxsize=8)
+def _load_profiles_mean_1(names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    raw = read_simbench_columns("LoadProfile.csv", tuple(f"{n}_pload" for n in names) + tuple(f"{n}_qload" for n in names))
+    k = len(names)
+    mean_p = raw[:, :k].mean(axis=0)
+    if np.any(mean_p <= 0):
+        bad = [n for n, m in zip(names, mean_p, strict=True) if m <= 0]
+        raise ValueError(f"SimBench load profile(s) {bad}: annual mean active power is not > 0")
+    p = (raw[:, :k] / mean_p).reshape(SIMBENCH_DAYS, 96, k)
+    q = (raw[:, k:] / mean_p).reshape(SIMBENCH_DAYS, 96, k)
+    p.setflags(write=False)
+    q.setflags(write=False)
+    return p, q
+
+
+def load_profile_steps(names: Sequence[str], day_index: int, dt_h: float) -> tuple[np.ndarray, np.ndarray]:
+    """SimBench load profiles on one day, each per unit of its own annual mean active power.
+
+    Args:
+        names: profile names (:func:`load_profile_names`), e.g. ``("lv_semiurb4", "G2-A")``.
+        day_index: SimBench day, 0 = 2016-01-01.
+        dt_h: step, hours.
+
+    Returns:
+        ``(p, q)``, each shape ``(24 / dt_h, len(names))``, dimensionless step means:
+        ``<name>_pload / mean_year(<name>_pload)`` and ``<name>_qload / mean_year(<name>_pload)``
+        (the same factor for P and Q, so SimBench's power factor of each step is kept).
+
+    Raises:
+        ValueError: a name that is not a profile of ``LoadProfile.csv`` (named), a bad day or step.
+    """
+    names = tuple(names)
+    unknown = sorted(set(names) - load_profile_names())
+    if unknown:
+        raise ValueError(f"unknown SimBench load profile(s) {unknown} (LoadProfile.csv has {len(load_profile_names())} "
+                         f"profiles, e.g. {sorted(load_profile_names())[:4]})")
+    steps_per_day(dt_h)
+    simbench_date(day_index)
+    p, q = _load_profiles_mean_1(names)
+    return (resample_power_kw(p[day_index], SIMBENCH_DT_H, dt_h), resample_power_kw(q[day_index], SIMBENCH_DT_H, dt_h))
 
 
 def pv_shape() -> np.ndarray:

@@ -75,7 +75,6 @@ class BatchedEVChargingGrid(VecEnv):
         self._charge_kw, self._discharge_kw = template._charge_kw, template._discharge_kw
         self._station_of_charger_t = np.ascontiguousarray(template._station_of_charger.T)  # (n_ch, n_st)
         self._bus_of_station_t = np.ascontiguousarray(template._bus_of_station.T)  # (n_st, n_bus)
-        self._base_p_kw, self._base_q_kvar = template._base_p_kw, template._base_q_kvar
         self._v_mid, self._v_half_inv = template._v_mid, template._v_half_inv
         self._obs_er, self._obs_v = template._obs_er, template._obs_v
         self._extended = cfg.observation == "extended"
@@ -113,7 +112,7 @@ class BatchedEVChargingGrid(VecEnv):
             sch = env.schedule
             d = {name: np.asarray(getattr(sch, name)) for name in _SCHEDULE_TABLES}
             d.update(static_obs=env._static_obs, buy=env._buy, sell=env._sell, trade=env._trade, pv=env._pv,
-                     mult=env._mult, inv_capacity=env._inv_capacity, n_steps=env.n_steps, dt_h=env.dt_h,
+                     base_p=env._base_p_t, base_q=env._base_q_t, inv_capacity=env._inv_capacity, n_steps=env.n_steps, dt_h=env.dt_h,
                      name=env.scenario.name)
             if self._extended:
                 d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
@@ -150,9 +149,9 @@ class BatchedEVChargingGrid(VecEnv):
     def _voltages(self, station_net_kw: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Bus voltages ``(len(rows), n_bus)`` for the stations' net power of sub-envs ``rows``."""
         tb = self._tables
-        m = tb["mult"][self._index(rows)][:, None]
-        p = self._base_p_kw * m + station_net_kw @ self._bus_of_station_t
-        q = self._base_q_kvar * m
+        ix = self._index(rows)
+        p = tb["base_p"][ix] + station_net_kw @ self._bus_of_station_t
+        q = tb["base_q"][ix]
         if self._models is None:
             v = np.hstack([p, q]) @ self._m_t  # eq. (11) for every sub-env at once
             v += self._v_noload

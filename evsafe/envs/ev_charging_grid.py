@@ -36,7 +36,8 @@ this env and reproduce its cost):
 * Safety cost ``info["cost"] = beta VVN + (1 - beta) VVA`` (eqs. 14-16) over all buses, from the
   voltages of this step's power flow.
 * Network (``config.network``, case33bw by default; docs/networks.md): bus consumption = the
-  network's nominal load (P and Q) x ``base_load_multiplier[t]``
+  network's nominal load (P and Q) x ``base_load_multiplier[t]`` (``config.base_load``
+  ``"mix"``; on the SimBench nets by default each load's own profile, ``"network"``)
   plus each station's ``net_kw`` on its bus at unity power factor (EVs and PV draw no
   reactive power). Trading does not change any bus injection.
 
@@ -70,7 +71,7 @@ from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES, get_preset
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
 from evsafe.envs import physics
 from evsafe.envs.schedule import ChargerSchedule, build_charger_schedule
-from evsafe.grid.network import RadialNetwork
+from evsafe.grid.network import RadialNetwork, base_load_kw, resolve_base_load
 from evsafe.grid.stations import ChargerLayout, StationSpec
 from evsafe.grid.voltage import VOLTAGE_MODELS, VoltageModel, make_voltage_model
 
@@ -153,6 +154,14 @@ class EVChargingGridConfig:
             docstring) or ``"extended"``: the paper's entries followed by per-charger laxity,
             V2G headroom and price advantage, and the TOU buy price of the next hours (see
             :data:`TOU_LOOKAHEAD_H`).
+        base_load: where each bus's base load comes from (:data:`evsafe.grid.network.BASE_LOADS`,
+            docs/networks.md): ``"mix"``: the network's nominal load x the scenario's
+            ``base_load_multiplier[t]`` (the SimBench household/commercial mix on every bus);
+            ``"network"``: each load's own SimBench load profile (its ``profile`` column) on the
+            scenario's SimBench day, at the mix's level (:func:`evsafe.grid.network.base_load_kw`);
+            ``"auto"`` (default): ``"network"`` on the SimBench nets (every load names a profile),
+            ``"mix"`` on the others (case33bw, mv_oberrhein). The env's resolved choice is
+            :attr:`EVChargingGridEnv.base_load`.
     """
 
     stations: tuple[StationSpec, ...] | None = None
@@ -178,6 +187,7 @@ class EVChargingGridConfig:
     action_granularity: str = "charger"
     trading: str = "agent"
     observation: str = "paper"
+    base_load: str = "auto"
 
     def __post_init__(self) -> None:
         from evsafe.grid.network import check_network_name, load_network
@@ -219,6 +229,10 @@ class EVChargingGridConfig:
             )
         if self.trading not in TRADING_MODES:
             raise ValueError(f"EVChargingGridConfig.trading must be one of {TRADING_MODES}, got {self.trading!r}")
+        from evsafe.grid.network import BASE_LOADS
+
+        if not isinstance(self.base_load, str) or self.base_load not in BASE_LOADS:
+            raise ValueError(f"EVChargingGridConfig.base_load must be one of {BASE_LOADS}, got {self.base_load!r}")
         if self.observation not in OBSERVATIONS:
             raise ValueError(
                 f"EVChargingGridConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}"
@@ -406,6 +420,8 @@ class EVChargingGridEnv(gym.Env):
         else:
             stations = get_preset(config.preset).stations
         self.network.check_station_buses(stations, field="EVChargingGridConfig.stations")
+        #: ``"mix"`` or ``"network"``: ``config.base_load`` resolved on the network (docs/networks.md)
+        self.base_load = resolve_base_load(self.network, config.base_load, field="EVChargingGridConfig.base_load")
         self.stations: tuple[StationSpec, ...] = stations
         self.scenarios = scenarios if scenarios is not None else _default_scenarios(config, stations)
         for split in ("train", "test"):
@@ -431,8 +447,6 @@ class EVChargingGridEnv(gym.Env):
         # station -> charger summation and bus <- station placement matrices
         self._station_of_charger = charger_layout.station_sum_matrix()
         self._bus_of_station = charger_layout.bus_placement_matrix(self.n_bus)
-        self._base_p_kw = np.array(self.network.base_p_kw, dtype=float)
-        self._base_q_kvar = np.array(self.network.base_q_kvar, dtype=float)
         self._v_mid = 0.5 * (config.v_upper + config.v_lower)
         self._v_half_inv = 2.0 / (config.v_upper - config.v_lower)
 
@@ -534,7 +548,10 @@ class EVChargingGridEnv(gym.Env):
         self._sell = scenario.sell_aud_per_kwh
         self._trade = scenario.trade_aud_per_kwh
         self._pv = scenario.pv_kw
-        self._mult = scenario.base_load_multiplier
+        #: per-bus base load of every step of the day, kW / kvar, ``(n_steps, n_bus)`` (read-only)
+        self._base_p_t, self._base_q_t = base_load_kw(self.network, scenario, self.base_load)
+        self._base_p_t.setflags(write=False)
+        self._base_q_t.setflags(write=False)
         self.t = 0
         sch = self.schedule
         self.energy_kwh = np.where(sch.arriving[0], sch.e_arrival_kwh[0], 0.0)
@@ -543,14 +560,14 @@ class EVChargingGridEnv(gym.Env):
     def bus_injections(self, station_net_kw: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
         """Net consumption per bus at step ``t`` of the loaded day for the stations' net power
         ``station_net_kw`` (kW, shape ``(n_stations,)``): ``(p_kw, q_kvar)``, each ``(n_bus,)``;
-        base load x ``base_load_multiplier[t]`` plus each station's net power on its bus at unity
-        power factor. Every voltage model, the oracle's AC replay and the evaluation's LinDistFlow
-        column read the grid through this one function."""
-        m = self._mult[t]
-        return self._base_p_kw * m + self._bus_of_station @ station_net_kw, self._base_q_kvar * m
+        the step's base load (``base_load``: nominal x ``base_load_multiplier[t]``, or each load's
+        own profile) plus each station's net power on its bus at unity power factor. Every voltage
+        model, the oracle's AC replay and the evaluation's LinDistFlow column read the grid through
+        this one function (``q_kvar`` is a read-only view)."""
+        return self._base_p_t[t] + self._bus_of_station @ station_net_kw, self._base_q_t[t]
 
     def _power_flow(self, station_net_kw: np.ndarray, t: int) -> np.ndarray:
-        """Bus voltages, p.u., for the stations' net power at step ``t`` (base load x multiplier)."""
+        """Bus voltages, p.u., for the stations' net power at step ``t`` (plus the step's base load)."""
         return self.voltage_model.voltages(*self.bus_injections(station_net_kw, t))
 
     def _build_static_observations(self) -> None:

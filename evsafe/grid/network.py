@@ -25,6 +25,8 @@ import numpy as np
 if TYPE_CHECKING:  # pandapower is imported where a net is built, so the names below stay light
     import pandapower as pp
 
+    from evsafe.data.scenario import Scenario
+
 from evsafe.grid.stations import StationSpec
 
 
@@ -75,6 +77,17 @@ class RadialNetwork:
     #: per-bus no-load voltage angle, degrees (the transformers' phase shifts; the AC models'
     #: flat start)
     angle_noload_deg: np.ndarray | None = None
+    #: per load of the cleaned net (its ``load`` table, in order): the bus it sits on, shape ``(n_load,)``
+    load_bus: np.ndarray | None = None
+    #: per load: nominal active power x ``scaling``, kW, shape ``(n_load,)`` (``base_p_kw`` sums them per bus)
+    load_p_kw: np.ndarray | None = None
+    #: per load: nominal reactive power x ``scaling``, kvar, shape ``(n_load,)``
+    load_q_kvar: np.ndarray | None = None
+    #: per load: the SimBench load profile its ``profile`` column names (``None`` for a load without
+    #: one; the whole field ``None``: the load table has no ``profile`` column, as case33bw and mv_oberrhein)
+    load_profile: tuple[str | None, ...] | None = None
+    #: per load: its ``name`` (for error messages)
+    load_name: tuple[str, ...] | None = None
 
     @classmethod
     def from_pandapower(cls, net: pp.pandapowerNet, name: str = "custom") -> RadialNetwork:
@@ -169,15 +182,21 @@ class RadialNetwork:
             )
         loads = net.load
         scale = loads.scaling.to_numpy(dtype=float)
+        load_bus = loads.bus.to_numpy(dtype=np.int64)
+        load_p = loads.p_mw.to_numpy(dtype=float) * scale * 1e3
+        load_q = loads.q_mvar.to_numpy(dtype=float) * scale * 1e3
         base_p = np.zeros(n_bus)
         base_q = np.zeros(n_bus)
-        np.add.at(base_p, loads.bus.to_numpy(dtype=int), loads.p_mw.to_numpy() * scale * 1e3)
-        np.add.at(base_q, loads.bus.to_numpy(dtype=int), loads.q_mvar.to_numpy() * scale * 1e3)
+        np.add.at(base_p, load_bus, load_p)
+        np.add.at(base_q, load_bus, load_q)
+        profile = (tuple(v if isinstance(v, str) and v else None for v in loads.profile)
+                   if "profile" in loads else None)
+        names = tuple(str(v) for v in loads.name) if "name" in loads else tuple(f"load {i}" for i in loads.index)
         angle += float(net.ext_grid.va_degree.iloc[0]) if "va_degree" in net.ext_grid else 0.0
-        for a in (parent, r_pu, x_pu, base_p, base_q, v_noload, source_bus, angle):
+        for a in (parent, r_pu, x_pu, base_p, base_q, v_noload, source_bus, angle, load_bus, load_p, load_q):
             a.setflags(write=False)
         return cls(n_bus, slack, v0, sn_mva, parent, r_pu, x_pu, base_p, base_q, net,
-                   v_noload, source_bus, name, angle)
+                   v_noload, source_bus, name, angle, load_bus, load_p, load_q, profile, names)
 
     def electrical_depth(self) -> np.ndarray:
         """Path resistance from the slack to every bus, p.u. (the diagonal of LinDistFlow's R)."""
@@ -209,6 +228,84 @@ class RadialNetwork:
                     f"{field}[{k}].bus = {s.bus} is not a non-slack bus of the network "
                     f"(valid: 0..{self.n_bus - 1} except slack bus {self.slack_bus})"
                 )
+
+
+#: ``EVChargingGridConfig.base_load``: where each bus's base load comes from (docs/networks.md).
+#: ``"mix"``: the nominal load x the scenario's ``base_load_multiplier[t]`` (the SimBench
+#: household/commercial mix, the same on every bus); ``"network"``: each load's own SimBench
+#: profile (its ``profile`` column) at the mix's level, :func:`base_load_kw`; ``"auto"`` (the
+#: default): ``"network"`` on a net whose loads all name a profile (the SimBench nets), else ``"mix"``.
+BASE_LOADS: tuple[str, ...] = ("auto", "mix", "network")
+
+
+def resolve_base_load(network: RadialNetwork, base_load: str, field: str = "base_load") -> str:
+    """``"mix"`` or ``"network"`` for ``base_load`` (:data:`BASE_LOADS`) on ``network``.
+
+    Raises:
+        ValueError: ``base_load`` not in :data:`BASE_LOADS`, or ``"network"`` on a net without
+            load profiles (both naming ``field``).
+    """
+    if not isinstance(base_load, str) or base_load not in BASE_LOADS:
+        raise ValueError(f"{field} must be one of {BASE_LOADS}, got {base_load!r}")
+    profiles = network.load_profile
+    if base_load == "auto":
+        base_load = "network" if profiles and all(p is not None for p in profiles) else "mix"
+    if base_load == "mix":
+        return base_load
+    if profiles is None or not profiles:
+        raise ValueError(f"{field} = 'network': network {network.name!r} has no load profiles (its load table "
+                         f"has no 'profile' column); use 'mix'")
+    from evsafe.data.simbench_profiles import load_profile_names
+
+    known = load_profile_names()
+    for name, prof in zip(network.load_name, profiles, strict=True):
+        if prof not in known:
+            raise ValueError(f"{field} = 'network': load {name!r} of network {network.name!r} names the load "
+                             f"profile {prof!r}, which is not in SimBench's LoadProfile.csv")
+    return base_load
+
+
+def base_load_kw(network: RadialNetwork, scenario: Scenario, base_load: str = "mix") -> tuple[np.ndarray, np.ndarray]:
+    """Per-bus base load of every step of ``scenario``: ``(p_kw, q_kvar)``, each ``(n_steps, n_bus)``.
+
+    ``base_load="mix"``: ``base_p_kw x base_load_multiplier[t]`` (and Q likewise), the same
+    profile on every bus. ``"network"``: every load ``l`` follows its own SimBench profile on the
+    scenario's SimBench day ``d`` (``scenario.simbench_day``),
+
+        ``p_l[t] = level[t] x p_nom_l x pload_l(d, t) / mean_year(pload_l)``, kW,
+        ``q_l[t] = level[t] x q_nom_l x qload_l(d, t) / mean_year(pload_l)``, kvar,
+
+    with ``level[t] = base_load_multiplier[t] / mix[t]``, the scenario's multiplier per unit of
+    the SimBench mix it was made from at annual mean 1 (:func:`~evsafe.data.simbench_profiles.mix_steps`;
+    for ``ScenarioSet`` days a constant of the day: the preset's scale of that day). So each load
+    replaces the mix by its own profile at the same annual-mean level: under ``"annual"``
+    normalisation every load's annual energy is the mix's; under ``"daily"`` (the presets) each
+    day gets the mix's scale of that day. ``"auto"`` is resolved by :func:`resolve_base_load`.
+
+    Raises:
+        ValueError: a scenario without ``simbench_day``, a load whose profile is not in
+            SimBench's ``LoadProfile.csv`` (naming the load and the profile).
+    """
+    from evsafe.data.simbench_profiles import load_profile_steps, mix_steps
+
+    mode = resolve_base_load(network, base_load)
+    mult = np.asarray(scenario.base_load_multiplier, dtype=float)
+    if mode == "mix":
+        return np.outer(mult, network.base_p_kw), np.outer(mult, network.base_q_kvar)
+    if scenario.simbench_day is None:
+        raise ValueError(f"Scenario {scenario.name!r} has no simbench_day: base_load = 'network' reads each load's "
+                         f"profile on the scenario's SimBench day (ScenarioSet.default / from_files set it)")
+    names = tuple(sorted(set(network.load_profile)))
+    column = np.array([names.index(p) for p in network.load_profile])
+    p_rel, q_rel = load_profile_steps(names, scenario.simbench_day, scenario.dt_h)
+    if p_rel.shape[0] != mult.shape[0]:
+        raise ValueError(f"Scenario {scenario.name!r}: {mult.shape[0]} steps, its SimBench day has {p_rel.shape[0]}")
+    level = mult / mix_steps(scenario.simbench_day, scenario.dt_h)
+    place = np.zeros((len(column), network.n_bus))
+    place[np.arange(len(column)), network.load_bus] = 1.0
+    p = (p_rel[:, column] * network.load_p_kw) @ place
+    q = (q_rel[:, column] * network.load_q_kvar) @ place
+    return p * level[:, None], q * level[:, None]
 
 
 def per_bus_load_net(network: RadialNetwork) -> pp.pandapowerNet:
