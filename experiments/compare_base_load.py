@@ -1,0 +1,53 @@
+"""Base load ``mix`` against ``network`` (each load's own SimBench profile) on the SimBench nets.
+
+For every day of ``ScenarioSet.default(seed=0)`` (75 days, preset ``stressed``: daily
+normalisation, peak multiplier 0.59): the feeder's daily energy (MWh) and peak (MW, quarter-hour),
+and the idle network's minimum voltage (p.u., exact AC, lightsim2grid) and AC-violating bus-steps
+(outside [0.95, 1.05] p.u.), under ``base_load: mix`` and ``base_load: network``
+(evsafe.grid.network.base_load_kw). docs/networks.md quotes the output.
+
+    python experiments/compare_base_load.py [--networks 1-MV-semiurb--0-sw 1-MV-rural--0-sw]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from evsafe.data import ScenarioSet
+from evsafe.grid.network import base_load_kw, load_network
+from evsafe.grid.voltage import make_voltage_model
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--networks", nargs="+", default=["1-MV-semiurb--0-sw", "1-MV-rural--0-sw"])
+    args = ap.parse_args()
+    days = ScenarioSet.default(seed=0)
+    days = days.train + days.test
+    print("| network | base_load | daily energy (MWh), mean [min, max] | daily peak (MW), mean [min, max] "
+          "| idle min v (AC, p.u.) | idle VVN (AC, bus-steps, all days) |")
+    print("|---|---|---|---|---|---|")
+    for name in args.networks:
+        net = load_network(name)
+        ac = make_voltage_model("ac", net)
+        for mode in ("mix", "network"):
+            energy, peak, vmin, vvn = [], [], 9.0, 0
+            for day in days:
+                p, q = base_load_kw(net, day, mode)
+                total = p.sum(axis=1) / 1e3
+                energy.append(total.sum() * day.dt_h)
+                peak.append(total.max())
+                ac.reset()
+                for t in range(day.n_steps):
+                    v = ac.voltages(p[t], q[t])
+                    vmin = min(vmin, float(v.min()))
+                    vvn += int(np.sum((v < 0.95) | (v > 1.05)))
+            e, pk = np.array(energy), np.array(peak)
+            print(f"| {name} | {mode} | {e.mean():.1f} [{e.min():.1f}, {e.max():.1f}] | {pk.mean():.2f} "
+                  f"[{pk.min():.2f}, {pk.max():.2f}] | {vmin:.4f} | {vvn} |")
+
+
+if __name__ == "__main__":
+    main()
