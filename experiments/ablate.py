@@ -43,6 +43,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "station_pooling": {"train": {"features": "station_pooling"}},
     "station_pooling_batched": {"train": {"features": "station_pooling", "vec_env": "batched"}},
     "batched_env": {"train": {"vec_env": "batched"}},
+    "gradient_steps_2": {"algos": {a: {"gradient_steps": 2} for a in ("sac", "sacl", "ddpg")}},
+    "gamma_0.95": {"algos": {a: {"gamma": 0.95} for a in ("sac", "sacl", "ddpg")}},
     "demos_oracle_lambda_lr_0.01": {"train": {"demonstrations": "oracle"}, "algos": {"sacl": {"lambda_lr": 0.01}}},
     "demos_oracle_warm": {"train": {"demonstrations": "oracle", "demo_critic_steps": 8000},
                           "algos": {a: {"learning_starts": 0} for a in ("sac", "sacl", "ddpg")}},
@@ -115,7 +117,8 @@ def main() -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", default="results/ablation")
     p.add_argument("--eval-every", type=int, default=0,
-                   help="write learning_curve.csv on the validation days every this many training days (0: never)")
+                   help="evaluate every this many training days (0: never): validation_curve.csv on the "
+                        "validation days, learning_curve.csv on the test days (Fig. 5; not for choices)")
     args = p.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
