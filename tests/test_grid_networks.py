@@ -274,7 +274,19 @@ def test_env_and_oracle_read_the_same_network_base_load():
         for a, b in zip(inj(idle[t], t), (bp, bq), strict=True):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
         np.testing.assert_allclose(v_plan[t], lin.voltages(p[t], q[t]), rtol=0, atol=1e-12)
-    paper = EVChargingGridEnv(network="1-MV-rural--0-sw", n_days=2, stations=rule, action_mode="power")
-    paper.reset(seed=0)
-    with pytest.raises(ValueError, match="mpc: the env's base load is 'network'"):
-        mpc().begin_day(paper)
+    # the MPC plans with the train days' mean per-bus base load (its default forecaster)
+    from types import SimpleNamespace
+
+    paper = EVChargingGridEnv(network="1-MV-rural--0-sw", n_days=3, stations=rule)
+    obs, _ = paper.reset(seed=0, options={"split": "test", "day": 0})
+    policy = mpc(horizon_steps=4, voltage_model="lindistflow")
+    policy.begin_day(paper)
+    while not np.any(paper.schedule.session[paper.t] >= 0):  # to the first step with an EV
+        obs, *_ = paper.step(policy.act(obs))
+    action = policy.act(obs)  # one LP on the forecast per-bus base load
+    assert action.shape == paper.action_space.shape and np.all(np.isfinite(action)) and policy.plan is not None
+    train = paper.scenarios.days("train")
+    mean_p = np.mean([base_load_kw(paper.network, d, "network")[0] for d in train], axis=0)
+    mean_m = np.mean([d.base_load_multiplier for d in train], axis=0)
+    day = SimpleNamespace(n_steps=4, base_load_multiplier=2.0 * mean_m[10:14])
+    np.testing.assert_allclose(policy._bus_base_forecast(paper, day, 10)[0], 2.0 * mean_p[10:14], rtol=1e-12)

@@ -29,6 +29,11 @@ Where there is no previous plan (the first step of the day, or after a step with
 iteration runs for up to ``max_iterations`` solves instead. ``voltage_model="lindistflow"`` plans
 on the paper's LinDistFlow limits; ``voltage_limits=False`` ignores voltages.
 
+Under ``base_load: network`` (each load on its own SimBench profile, docs/networks.md) the
+forecast multiplier scales the train days' mean *per-bus* base load at each step (forecast over
+train-mean multiplier): the default forecaster plans with the train-mean load of every bus, and
+:class:`PerfectForecaster` knows the day's feeder level but not each bus's own shape.
+
 The MPC is not guaranteed to be safe under AC: the base load it plans with is a forecast, and
 EVs arriving later change the loading. ``margin_pu`` tightens its limits.
 
@@ -264,6 +269,8 @@ class MPCPolicy:
         self._ac = ACModelCache()
         self._problem_env: Any = None
         self._problem = None
+        self._bus_mean_source: Any = None
+        self._bus_mean: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def mean_solve_time_s(self) -> float:
@@ -277,9 +284,6 @@ class MPCPolicy:
 
     def begin_day(self, env: Any) -> None:
         require_power_actions(env, "mpc")
-        if getattr(env, "base_load", "mix") != "mix":
-            raise ValueError(f"mpc: the env's base load is {env.base_load!r} (each load's own profile); the MPC "
-                             f"forecasts one base-load multiplier for all buses, so it needs base_load: mix")
         self._env = env
         if self._problem_env is not env:
             self._problem = oracle_problem_from_env(env, voltage_limits=self.voltage_limits)
@@ -318,8 +322,28 @@ class MPCPolicy:
                                  f"expected finite values of shape {shape}")
         return fc
 
+    def _bus_base_forecast(self, env: Any, day: Scenario, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """Under ``base_load: network``: each bus's forecast base load of the receding day (kW, kvar,
+        ``(n, n_bus)``): the train days' mean per-bus base load at each step, scaled by the forecast
+        multiplier over the train days' mean multiplier (so the default forecaster gives the mean)."""
+        from evsafe.grid.network import base_load_kw
+
+        if self._bus_mean_source is not env.scenarios:
+            days = tuple(env.scenarios.days("train"))
+            tables = [base_load_kw(env.network, d, "network") for d in days]
+            self._bus_mean = (np.mean([p for p, _ in tables], axis=0), np.mean([q for _, q in tables], axis=0),
+                              np.mean([d.base_load_multiplier for d in days], axis=0))
+            self._bus_mean_source = env.scenarios
+        mean_p, mean_q, mean_m = self._bus_mean
+        sl = slice(t, t + day.n_steps)
+        ratio = np.divide(day.base_load_multiplier, mean_m[sl], out=np.ones(day.n_steps), where=mean_m[sl] > 0)
+        return mean_p[sl] * ratio[:, None], mean_q[sl] * ratio[:, None]
+
     def _solve(self, env: Any, day: Scenario, t: int) -> OracleSchedule:
         pb = self._problem
+        if pb.base_load is not None:  # base_load: network; the receding day is no SimBench day
+            tables = self._bus_base_forecast(env, day, t)
+            pb = pb._replace(base_load=lambda _day: tables)
         if not (self.voltage_limits and self.voltage_model == "ac"):
             return solve_oracle_day(day, pb, exclusivity="first_step")
         ac = self._ac.get(env)
