@@ -4,7 +4,9 @@ For every day of ``ScenarioSet.default(seed=0)`` (75 days, preset ``stressed``: 
 normalisation, peak multiplier 0.59): the feeder's daily energy (MWh) and peak (MW, quarter-hour),
 and the idle network's minimum voltage (p.u., exact AC, lightsim2grid) and AC-violating bus-steps
 (outside [0.95, 1.05] p.u.), under ``base_load: mix`` and ``base_load: network``
-(evsafe.grid.network.base_load_kw). docs/networks.md quotes the output.
+(evsafe.grid.network.base_load_kw), and for reference ``native``: SimBench's own time series
+``p_mw x pload(t)``, ``q_mvar x qload(t)`` without evsafe's scaling (not an env option).
+docs/networks.md quotes the output.
 
     python experiments/compare_base_load.py [--networks 1-MV-semiurb--0-sw 1-MV-rural--0-sw]
 """
@@ -16,8 +18,20 @@ import argparse
 import numpy as np
 
 from evsafe.data import ScenarioSet
+from evsafe.data.simbench_profiles import read_simbench_columns
 from evsafe.grid.network import base_load_kw, load_network
 from evsafe.grid.voltage import make_voltage_model
+
+
+def native(net, day) -> tuple[np.ndarray, np.ndarray]:
+    """SimBench's own per-bus series on the day (quarter-hours): ``p_mw x pload``, ``q_mvar x qload``, kW / kvar."""
+    names = tuple(sorted(set(net.load_profile)))
+    raw = read_simbench_columns("LoadProfile.csv", tuple(f"{n}_pload" for n in names) + tuple(f"{n}_qload" for n in names))
+    rows = slice(96 * day.simbench_day, 96 * (day.simbench_day + 1))
+    col = np.array([names.index(p) for p in net.load_profile])
+    place = np.zeros((len(col), net.n_bus))
+    place[np.arange(len(col)), net.load_bus] = 1.0
+    return (raw[rows][:, col] * net.load_p_kw) @ place, (raw[rows][:, len(names) + col] * net.load_q_kvar) @ place
 
 
 def main() -> None:
@@ -32,10 +46,10 @@ def main() -> None:
     for name in args.networks:
         net = load_network(name)
         ac = make_voltage_model("ac", net)
-        for mode in ("mix", "network"):
+        for mode in ("mix", "network", "native"):
             energy, peak, vmin, vvn = [], [], 9.0, 0
             for day in days:
-                p, q = base_load_kw(net, day, mode)
+                p, q = native(net, day) if mode == "native" else base_load_kw(net, day, mode)
                 total = p.sum(axis=1) / 1e3
                 energy.append(total.sum() * day.dt_h)
                 peak.append(total.max())

@@ -70,7 +70,7 @@ def _totals(folder: Path) -> pd.Series:
 def table(runs: Path, out: Path) -> None:
     times = pd.read_csv(runs / "times.csv", index_col="name")["wall_s"] if (runs / "times.csv").exists() else {}
     rows = []
-    for name in ("uncontrolled", "rule_based", "oracle", "oracle_unconstrained", "sacl", "sac"):
+    for name in ("uncontrolled", "rule_based", "mpc", "oracle", "oracle_unconstrained", "sacl", "sac"):
         folder = runs / name
         if name in ("sacl", "sac"):  # evsafe evaluate RUN writes RUN/evaluation/<model>/
             found = sorted(folder.glob("evaluation/*/summary.csv"))
