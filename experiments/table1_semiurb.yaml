@@ -6,7 +6,7 @@
 #     buses (largest path resistance), residential sessions (the drivers' evening home charging,
 #     in the evening peak of the base load);
 #   env.base_load: network, every load on its own SimBench profile (the default on SimBench nets).
-# The built-in budget (200 training days) takes about 4 min of one shared core per learner here.
+# The built-in budget (200 training days) took 5.2 (SAC) and 6.5 min (SACL) of one shared core here.
 #   evsafe train --config experiments/table1_semiurb.yaml --algo sac --out /work/semiurb_runs
 #   evsafe baseline uncontrolled --config experiments/table1_semiurb.yaml --out /work/semiurb_runs/uncontrolled
 algo: sacl
