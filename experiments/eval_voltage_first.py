@@ -59,7 +59,7 @@ def main() -> None:
     for row in rows:
         groups.setdefault((row["algo"], row["trained_behind_filter"]), []).append(row)
     for (algo, trained), group in sorted(groups.items()):
-        def ms(key: str) -> str:
+        def ms(key: str, group=group) -> str:
             v = np.array([r[key] for r in group], dtype=float)
             return f"{v.mean():.1f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.1f}"
         print(f"{algo}{' (filtered training)' if trained else ''}+filter voltage-first, {len(group)} seeds: "

@@ -15,6 +15,7 @@ algo: sacl
 seed: 0
 env:
   stations: null
+  network: case33bw
   voltage_model: ac
   v_lower: 0.95
   v_upper: 1.05
@@ -29,6 +30,7 @@ env:
   action_granularity: station
   trading: greedy
   observation: extended
+  base_load: auto
 data:
   dir: null
   sessions: null

@@ -18,7 +18,8 @@ station_pooling`` (:func:`station_pooling_kwargs` builds the kwargs from the env
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch as th
