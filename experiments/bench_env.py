@@ -7,7 +7,7 @@ speed-up is relative to the ``"pandapower"`` model measured in this run.
 
     python experiments/bench_env.py [--steps 20000] [--pandapower-steps 300] [--repeats 3] [--filter-steps 5000]
     python experiments/bench_env.py --batched-only [--batch-sizes 1 16 64] [--networks case33bw 1-MV-semiurb--0-sw]
-                                    [--batched-steps 20000] [--voltage-models lindistflow]
+                                    [--batched-steps 20000] [--voltage-models lindistflow] [--info-cost]
 
 Prints a markdown table. The best of ``--repeats`` timings is reported (least disturbed by
 other load on the machine). A second table times the env behind the voltage safety filter
@@ -20,7 +20,11 @@ steps at which the filter changed the powers and its AC flows per step. One proc
 A third table (``--batched-steps > 0``) times :class:`evsafe.envs.BatchedEVChargingGrid` in the
 training formulation (``DEFAULT_ENV`` with the chosen voltage model; the networks' default
 station layouts): env steps/s = K x vec-env steps / time, uniform random actions, auto-resets
-included, for every K of ``--batch-sizes`` and network of ``--networks``.
+included, for every K of ``--batch-sizes`` and network of ``--networks``. With ``--info-cost`` each
+row also gives the share of that time spent building the K ``info`` dicts of a step
+(:func:`evsafe.envs.batched.infos_from_columns`, timed on the columns of one real step) and the
+env steps/s that this part alone would allow: the ceiling of any batched env that keeps
+``EVChargingGridEnv``'s per-env ``info``.
 """
 
 # ruff: noqa: E402  (the imports below come after the BLAS thread settings)
@@ -116,8 +120,28 @@ def batched_steps_per_second(env, n_env_steps: int, seed: int = 0) -> float:
     return n_calls * k / (time.perf_counter() - start)
 
 
-def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeats: int, preset: str = "stressed"):
-    """``(network, n_bus, n_stations, n_chargers, voltage model, K, env steps/s)`` rows."""
+def info_seconds_per_step(env, repeats: int = 200) -> float:
+    """Seconds :func:`evsafe.envs.batched.infos_from_columns` takes for one step of ``env`` (the
+    columns rebuilt from one real step's ``info`` dicts: lists of floats and row views, as
+    ``step_wait`` passes them)."""
+    from evsafe.envs.batched import _INFO_KEYS, infos_from_columns
+
+    env.seed(0)
+    env.reset()
+    _, _, _, infos = env.step(np.zeros((env.num_envs, env.action_space.shape[0])))
+    arrays = {key: np.array([info[key] for info in infos]) for key in _INFO_KEYS}
+    columns = [arrays[key].tolist() if arrays[key].ndim == 1 else list(arrays[key]) for key in _INFO_KEYS]
+    infos_from_columns(columns)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        infos_from_columns(columns)
+    return (time.perf_counter() - start) / repeats
+
+
+def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeats: int, preset: str = "stressed",
+                 info_cost: bool = False):
+    """``(network, n_bus, n_stations, n_chargers, voltage model, K, env steps/s, info share, info
+    ceiling steps/s)`` rows (the last two ``nan`` without ``info_cost``)."""
     from evsafe.envs import BatchedEVChargingGrid
     from evsafe.training.config import DEFAULT_ENV
 
@@ -128,7 +152,11 @@ def batched_rows(networks, batch_sizes, voltage_models, n_env_steps: int, repeat
                 env = BatchedEVChargingGrid(k, **{**DEFAULT_ENV, "voltage_model": model, "network": network,
                                                   "preset": preset})
                 sps = max(batched_steps_per_second(env, n_env_steps) for _ in range(repeats))
-                rows.append((network, env.n_bus, env.n_stations, env.n_chargers, model, k, sps))
+                share = ceiling = float("nan")
+                if info_cost:
+                    info_s = min(info_seconds_per_step(env) for _ in range(repeats))
+                    share, ceiling = info_s * sps / k, k / info_s
+                rows.append((network, env.n_bus, env.n_stations, env.n_chargers, model, k, sps, share, ceiling))
     return rows
 
 
@@ -146,6 +174,8 @@ def main() -> None:
     parser.add_argument("--voltage-models", nargs="+", default=["lindistflow"])
     parser.add_argument("--batched-only", action="store_true", help="only the BatchedEVChargingGrid table")
     parser.add_argument("--preset", default="stressed", help="scenario preset of the batched table (stations)")
+    parser.add_argument("--info-cost", action="store_true",
+                        help="batched table: also time building the per-env info dicts of a step")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     if args.batched_only:
@@ -183,11 +213,14 @@ def main() -> None:
 def print_batched(args) -> None:
     print(f"\nBatchedEVChargingGrid env steps/s (training formulation, preset {args.preset}, random actions, "
           f"best of {args.repeats}; {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs)\n")
-    print("| network | buses | stations | chargers | voltage model | K | env steps/s |")
-    print("|---|---|---|---|---|---|---|")
-    for network, n_bus, n_st, n_ch, model, k, sps in batched_rows(
-            args.networks, args.batch_sizes, args.voltage_models, args.batched_steps, args.repeats, args.preset):
-        print(f"| {network} | {n_bus} | {n_st} | {n_ch} | {model} | {k} | {sps:,.0f} |")
+    print("| network | buses | stations | chargers | voltage model | K | env steps/s | info dicts: share of the "
+          "step | info dicts alone: env steps/s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for network, n_bus, n_st, n_ch, model, k, sps, share, ceiling in batched_rows(
+            args.networks, args.batch_sizes, args.voltage_models, args.batched_steps, args.repeats, args.preset,
+            args.info_cost):
+        extra = " - | - |" if np.isnan(share) else f" {100 * share:.0f} % | {ceiling:,.0f} |"
+        print(f"| {network} | {n_bus} | {n_st} | {n_ch} | {model} | {k} | {sps:,.0f} |{extra}")
 
 
 if __name__ == "__main__":

@@ -276,7 +276,7 @@ class BatchedEVChargingGrid(VecEnv):
             list(departing), clipped_kw.sum(axis=1).tolist(), list(clipped_kw), deadline_shift_kw.tolist(),
             trade_action_clipped.tolist(), list(v), buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist(),
         )
-        infos = [dict(zip(_INFO_KEYS, values, strict=True)) for values in zip(*columns, strict=True)]
+        infos = infos_from_columns(columns)
 
         t_next = t + 1
         self.t = t_next
@@ -319,6 +319,13 @@ class BatchedEVChargingGrid(VecEnv):
         if isinstance(indices, int):
             return [indices]
         return indices
+
+
+def infos_from_columns(columns: Sequence[Sequence[Any]]) -> list[dict[str, Any]]:
+    """One ``info`` dict per sub-env from the step's columns (one sequence of K values per key of
+    ``EVChargingGridEnv.step``'s ``info``, in that order). The cost of this Python-level work is
+    fixed per sub-env and step (``experiments/bench_env.py --info-cost`` measures it)."""
+    return [dict(zip(_INFO_KEYS, values, strict=True)) for values in zip(*columns, strict=True)]
 
 
 class BatchedRewardShaping(VecEnvWrapper):
