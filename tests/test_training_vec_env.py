@@ -41,3 +41,12 @@ def test_auto_picks_batched_without_filter_and_dummy_with_it():
     assert training_vec_env(with_overrides(ExperimentConfig(), safety_filter={"enabled": True})) == "dummy"
     assert training_vec_env(with_overrides(ExperimentConfig(), train={"n_envs": 1}, episodes=200)) == "single"
     assert training_vec_env(with_overrides(ExperimentConfig(), train={"vec_env": "dummy"})) == "dummy"
+
+
+def test_cli_n_envs_flag():
+    from evsafe.cli import _config, _parser
+
+    config = _config(_parser().parse_args(["train", "--algo", "sac", "--n-envs", "8"]))
+    assert config.train.n_envs == 8
+    with pytest.raises(ValueError, match=r"train.episodes \(200\) must be a multiple of train.n_envs \(16\)"):
+        _config(_parser().parse_args(["train", "--n-envs", "16"]))
