@@ -364,8 +364,8 @@ def make_batched_training_env(config, scenarios) -> VecEnv:
     ``train.n_envs`` sub-envs of ``config.env`` in a :class:`BatchedEVChargingGrid`, in a
     ``VecMonitor`` (episode return / length in ``info["episode"]``, as ``Monitor``), with
     :class:`BatchedRewardShaping` for ``train.energy_credit_aud_per_kwh > 0`` and the penalised
-    algorithms' ``cost_penalty_mu``. For the trainer to call when it should use the batched env
-    (``evsafe train --n-envs K``; not wired yet).
+    algorithms' ``cost_penalty_mu``. ``evsafe.training.run.make_training_env`` calls it for
+    ``train.vec_env: batched`` (and ``auto`` without the filter; ``evsafe train --n-envs K``).
 
     Raises:
         ValueError: ``safety_filter.enabled`` (the filter wraps single envs only).
