@@ -45,6 +45,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "batched_env": {"train": {"vec_env": "batched"}},
     "gradient_steps_2": {"algos": {a: {"gradient_steps": 2} for a in ("sac", "sacl", "ddpg")}},
     "gamma_0.95": {"algos": {a: {"gamma": 0.95} for a in ("sac", "sacl", "ddpg")}},
+    "n_steps_1": {"algos": {a: {"n_steps": 1} for a in ("sac", "sacl", "ddpg")}},
     "demos_oracle_lambda_lr_0.01": {"train": {"demonstrations": "oracle"}, "algos": {"sacl": {"lambda_lr": 0.01}}},
     "demos_oracle_warm": {"train": {"demonstrations": "oracle", "demo_critic_steps": 8000},
                           "algos": {a: {"learning_starts": 0} for a in ("sac", "sacl", "ddpg")}},
