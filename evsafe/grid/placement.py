@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -52,10 +52,11 @@ class StationRule:
     chargers_per_station: int = 5
     placement: str = "spread"
     seed: int = 0
-    charge_kw: float = 22.0
-    discharge_kw: float = 22.0
-    pv_kwp: float = 13.0
-    session_profile: str = "workplace"
+    # each station's defaults are StationSpec's (one home for them)
+    charge_kw: float = StationSpec.charge_kw
+    discharge_kw: float = StationSpec.discharge_kw
+    pv_kwp: float = StationSpec.pv_kwp
+    session_profile: str = StationSpec.session_profile
 
     def __post_init__(self) -> None:
         m = re.fullmatch(r"random\((\d+)\)", str(self.placement))
@@ -81,8 +82,7 @@ class StationRule:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> StationRule:
         """From a YAML mapping; unknown keys raise ``ValueError`` naming them."""
-        known = {"n_stations", "chargers_per_station", "placement", "seed", "charge_kw", "discharge_kw",
-                 "pv_kwp", "session_profile"}
+        known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"stations: unknown rule key(s) {unknown} (known: {sorted(known)})")
