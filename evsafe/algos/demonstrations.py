@@ -85,13 +85,10 @@ def tracking_action(env: Any, charger_kw: np.ndarray) -> np.ndarray:
     target = np.asarray(charger_kw, dtype=float)
     if target.shape != (env.n_chargers,) or not np.all(np.isfinite(target)):
         raise ValueError(f"tracking_action: charger_kw must be {env.n_chargers} finite kW values, got shape {target.shape}")
-    sch, t, e, layout = env.schedule, env.t, env.energy_kwh, env.layout
-    lower, upper = physics.feasible_power_bounds_kw(e, sch.e_min_kwh[t], sch.e_max_kwh[t], sch.eta_ch[t], sch.eta_dis[t],
-                                                    sch.connected[t], layout.charge_kw, layout.discharge_kw, env.dt_h)
-    args = (e, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1), lower, upper, layout.charge_kw,
-            sch.eta_ch[t], sch.eta_dis[t], env.dt_h)
-    p_lo, _ = physics.deadline_power_kw(np.zeros(env.n_chargers), *args)
-    p_hi, _ = physics.deadline_power_kw(np.ones(env.n_chargers), *args)
+    # the env's own mapping at the two ends of the action range: p_must (a = -1) and p_fast (a = +1)
+    n_act = env.n_charger_actions + env.n_trade_actions
+    p_lo = env.charger_request(np.full(n_act, -1.0)).p_kw
+    p_hi = env.charger_request(np.full(n_act, 1.0)).p_kw
     unit = {"station": env.charger_station, "fleet": np.zeros(env.n_chargers, dtype=int),
             "charger": np.arange(env.n_chargers)}[cfg.action_granularity]
     n_units = env.n_charger_actions
@@ -101,7 +98,7 @@ def tracking_action(env: Any, charger_kw: np.ndarray) -> np.ndarray:
     frac = np.where(span > 1e-9, np.clip((want - lo) / np.where(span > 1e-9, span, 1.0), 0.0, 1.0), 0.0)
     action = 2.0 * frac - 1.0
     if env.n_trade_actions:
-        trade = physics.greedy_trade_action(float(env._buy[t]), float(env._sell[t]))
+        trade = physics.greedy_trade_action(float(env._buy[env.t]), float(env._sell[env.t]))
         action = np.concatenate([action, np.full(env.n_trade_actions, trade)])
     return action.astype(np.float32)
 
