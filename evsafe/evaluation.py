@@ -315,7 +315,7 @@ def _step_row(day: int, info: dict[str, Any], dt: float) -> dict[str, Any]:
 
 def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
                  record_steps: bool = False, progress: bool = False, days: str = "test",
-                 safety_filter: bool | None = None) -> tuple[EvaluationResult, Path]:
+                 safety_filter: Any = None) -> tuple[EvaluationResult, Path]:
     """Evaluate the model of a run folder (``model.zip``, or the zip ``run`` names); writes the tables.
 
     ``days="test"``: all test days of the run's scenario set (never its validation days);
@@ -323,7 +323,8 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     0``), where hyperparameters are chosen. ``progress=True`` shows a progress bar over the days
     on stderr. ``safety_filter``: ``None`` (default) evaluates as the run trained (behind the
     voltage safety filter when its config's ``safety_filter.enabled``); ``True`` behind the filter
-    (the run's ``safety_filter`` settings); ``False`` without it. Filtered, the default folder's last
+    (the run's ``safety_filter`` settings); ``False`` without it; a ``SafetyFilterConfig`` behind the
+    filter with those settings (``evaluate_baseline`` takes the same values). Filtered, the default folder's last
     part gets ``_filter`` appended (``evaluation/ac_filter``) and the table row is ``<algo>+filter``.
     """
     from evsafe.training.builders import build_scenarios, env_config, load_model
@@ -351,10 +352,14 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     return result, out
 
 
-def run_filter_config(config, safety_filter: bool | None):
+def run_filter_config(config, safety_filter):
     """The safety filter an evaluation of ``config`` uses (a :class:`~evsafe.safety.SafetyFilterConfig`
     or ``None``): ``None`` -> the config's own (if ``enabled``), ``True`` -> the config's settings
-    enabled, ``False`` -> none."""
+    enabled, ``False`` -> none, a ``SafetyFilterConfig`` -> that one, enabled."""
+    from evsafe.safety import SafetyFilterConfig
+
+    if isinstance(safety_filter, SafetyFilterConfig):
+        return safety_filter.replace(enabled=True)
     if safety_filter is None:
         return config.safety_filter if config.safety_filter.enabled else None
     if safety_filter:
@@ -387,7 +392,7 @@ def baseline_policy(name: str):
 
 def evaluate_baseline(name: str, config, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,
                       record_steps: bool = False, progress: bool = False,
-                      safety_filter: bool | None = None, days: str = "test") -> EvaluationResult:
+                      safety_filter: Any = None, days: str = "test") -> EvaluationResult:
     """Evaluate a reference policy on the test days of ``config``'s scenarios; writes the tables.
 
     ``progress=True`` shows a progress bar over the days on stderr (the oracle solves each

@@ -7,8 +7,8 @@ For each run folder ``RESULTS_DIR/runs/<algo>_seed<k>_beta0.5[_filter]`` the run
 ``protect_demand: false`` (voltage before demand: the filter may cut a charger below the least
 power that still meets its EV's target; docs/safety.md), the run's other filter settings
 unchanged. Writes ``RESULTS_DIR/voltage_first.csv`` (one row per run: cost AUD, unmet kWh, AC
-VVN, AC VVA p.u., filtered steps) and prints mean ± sample std per (algo, trained behind the
-filter). The default mode (demand first) is in the sweep's own ``runs.csv``.
+VVN, AC VVA p.u., filtered steps), each run's tables to ``<run>/evaluation/ac_filter_voltage_first/``,
+and prints mean ± sample std per (algo, trained behind the filter). The default mode (demand first) is in the sweep's own ``runs.csv``.
 """
 
 from __future__ import annotations
@@ -20,15 +20,14 @@ from typing import Any
 
 
 def evaluate_voltage_first(run_dir: str) -> dict[str, Any]:
-    from evsafe import evaluate
-    from evsafe.training.builders import build_scenarios, env_config, load_model
+    from evsafe.evaluation import evaluate_run
     from evsafe.training.config import load_config
 
     run = Path(run_dir)
     config = load_config(run / "config.yaml")
-    flt = config.safety_filter.replace(enabled=True, protect_demand=False)
-    result = evaluate(load_model(run), build_scenarios(config, carve=False), voltage_model="ac",
-                      safety_filter=flt, config=env_config(config))
+    flt = config.safety_filter.replace(protect_demand=False)
+    result, _ = evaluate_run(run, voltage_model="ac", safety_filter=flt,
+                             out_dir=run / "evaluation" / "ac_filter_voltage_first")
     tot = result.totals
     return {"run": run.name, "algo": config.algo, "seed": config.seed,
             "trained_behind_filter": config.safety_filter.enabled,

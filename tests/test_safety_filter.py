@@ -418,3 +418,15 @@ def test_yaml_section_and_cli_flags(tmp_path, capsys):
     assert main(["evaluate", str(run), "--no-safety-filter", "--no-progress"]) == 0
     assert "| sac |" in capsys.readouterr().out
     assert (run / "evaluation" / "ac" / "days.csv").exists()
+
+
+def test_evaluation_takes_an_explicit_filter_config():
+    from evsafe.evaluation import run_filter_config
+    from evsafe.safety import SafetyFilterConfig
+    from evsafe.training.config import ExperimentConfig
+
+    config = ExperimentConfig()
+    assert run_filter_config(config, None) is None and run_filter_config(config, False) is None
+    assert run_filter_config(config, True) == config.safety_filter.replace(enabled=True)
+    voltage_first = run_filter_config(config, SafetyFilterConfig(protect_demand=False))
+    assert voltage_first.enabled and not voltage_first.protect_demand
