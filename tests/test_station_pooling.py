@@ -1,5 +1,6 @@
-"""StationPoolingExtractor (``train.features: station_pooling``): hand-computed pooling, charger
-permutation invariance within a station, and SB3 save/load with SAC, DDPG and SACL."""
+"""StationPoolingExtractor (``train.features: station_pooling``) and StationSummaryExtractor
+(``train.features: station_summary``): hand-computed pooling and statistics, charger permutation
+invariance within a station, and SB3 save/load with SAC, DDPG and SACL."""
 
 from __future__ import annotations
 
@@ -7,7 +8,12 @@ import numpy as np
 import pytest
 import torch as th
 
-from evsafe.algos.extractors import StationPoolingExtractor, station_pooling_kwargs
+from evsafe.algos.extractors import (
+    StationPoolingExtractor,
+    StationSummaryExtractor,
+    station_features_kwargs,
+    station_pooling_kwargs,
+)
 from evsafe.envs import EVChargingGridConfig, EVChargingGridEnv
 from evsafe.training.config import ExperimentConfig, with_overrides
 
@@ -61,8 +67,38 @@ def test_features_equal_hand_computed_pooling(env):
     np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
 
 
-def test_invariant_to_which_charger_of_a_station_an_ev_uses(env):
-    ext = StationPoolingExtractor(env.observation_space, **station_pooling_kwargs(env)["features_extractor_kwargs"])
+def test_summary_equals_hand_computed_statistics(env):
+    """Occupancy, then mean / min / max of each charger feature over the connected EVs, per
+    station, computed with numpy boolean masks; a station with no EV gives zeros."""
+    ext = StationSummaryExtractor(env.observation_space,
+                                  **station_features_kwargs(env, "station_summary")["features_extractor_kwargs"])
+    obs = _observations(env)
+    obs[0, env.obs_slices["chargers"].start::3][:env.n_chargers][env.charger_station == 2] = 0.0  # empty station
+    with th.no_grad():
+        got = ext(th.as_tensor(obs)).numpy()
+    sl, n_ch = env.obs_slices, env.n_chargers
+    x = np.concatenate([obs[:, sl["chargers"]].reshape(-1, n_ch, 3),
+                        obs[:, sl["chargers_extended"]].reshape(-1, n_ch, 3)], axis=2)
+    glob = np.concatenate([obs[:, sl[name]] for name in ("pv", "prices", "voltages", "time", "tou_ahead")], axis=1)
+    for b in range(obs.shape[0]):
+        row = []
+        for s in range(env.n_stations):
+            at = env.charger_station == s
+            conn = at & (x[b, :, 0] > 0.5)
+            f = x[b, conn, 1:]
+            stats = np.concatenate([f.mean(0), f.min(0), f.max(0)]) if conn.any() else np.zeros(15)
+            row.append(np.concatenate([[conn.sum() / at.sum()], stats]))
+        expected = np.concatenate(row + [glob[b]])
+        np.testing.assert_allclose(got[b], expected, rtol=1e-5, atol=1e-6)
+    assert got.shape[1] == ext.features_dim == env.n_stations * 16 + glob.shape[1]
+    assert np.all(got[0, 2 * 16:3 * 16] == 0.0)  # station 2 emptied in row 0
+    assert (x[:, :, 0] > 0).sum() > 0
+
+
+@pytest.mark.parametrize("cls", [StationPoolingExtractor, StationSummaryExtractor])
+def test_invariant_to_which_charger_of_a_station_an_ev_uses(env, cls):
+    name = "station_pooling" if cls is StationPoolingExtractor else "station_summary"
+    ext = cls(env.observation_space, **station_features_kwargs(env, name)["features_extractor_kwargs"])
     obs = _observations(env)
     members = np.flatnonzero(env.charger_station == 1)
     perm = np.arange(env.n_chargers)
@@ -82,27 +118,35 @@ def test_malformed_layout_is_refused(env):
         StationPoolingExtractor(env.observation_space, **{**kw, "charger_station": kw["charger_station"][:-1]})
     with pytest.raises(ValueError, match="hidden"):
         StationPoolingExtractor(env.observation_space, **{**kw, "hidden": 0})
+    with pytest.raises(ValueError, match=r"stations \[1\] have no charger"):  # station 1 left empty
+        StationSummaryExtractor(env.observation_space, obs_slices=kw["obs_slices"],
+                                charger_station=[0] * (len(kw["charger_station"]) - 1) + [2])
+    with pytest.raises(ValueError, match="features: expected one of"):
+        station_features_kwargs(env, "graph")
     with pytest.raises(ValueError, match="train.features must be one of"):
         with_overrides(ExperimentConfig(), train={"features": "graph"})
     with pytest.raises(ValueError, match="train.vec_env"):
         with_overrides(ExperimentConfig(), train={"vec_env": "batched"}, safety_filter={"enabled": True})
 
 
-@pytest.mark.parametrize("algo", ["sacl", "sac", "ddpg"])
-def test_learners_train_save_and_load_with_it(algo, tmp_path):
+@pytest.mark.parametrize("algo,features", [("sacl", "station_pooling"), ("sac", "station_pooling"),
+                                           ("ddpg", "station_pooling"), ("sacl", "station_summary"),
+                                           ("ddpg", "station_summary")])
+def test_learners_train_save_and_load_with_it(algo, features, tmp_path):
     from evsafe.training.builders import build_scenarios
     from evsafe.training.config import algo_class
     from evsafe.training.run import build_model, make_training_env
 
     config = with_overrides(ExperimentConfig(), algo=algo, seed=0, episodes=2,
-                            train={"features": "station_pooling", "features_hidden": 8, "n_envs": 2,
+                            train={"features": features, "features_hidden": 8, "n_envs": 2,
                                    "eval_every_episodes": 0, "select_model": "final"},
                             algo_params={algo: {"learning_starts": 40, "batch_size": 16}}, **SMALL)
     scenarios = build_scenarios(config)
     env = make_training_env(config, scenarios)
     model = build_model(config, env, None, scenarios=scenarios)
     for net in (model.actor, model.critic):
-        assert isinstance(net.features_extractor, StationPoolingExtractor)
+        assert isinstance(net.features_extractor,
+                          StationPoolingExtractor if features == "station_pooling" else StationSummaryExtractor)
     model.learn(2 * 96)
     model.save(tmp_path / "m.zip")
     loaded = algo_class(algo).load(tmp_path / "m.zip")

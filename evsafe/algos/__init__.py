@@ -16,7 +16,12 @@ from evsafe.algos.buffers import (
 )
 from evsafe.algos.callbacks import CostEvalCallback
 from evsafe.algos.cost_penalty import CostPenaltyReward
-from evsafe.algos.extractors import StationPoolingExtractor, station_pooling_kwargs
+from evsafe.algos.extractors import (
+    StationPoolingExtractor,
+    StationSummaryExtractor,
+    station_features_kwargs,
+    station_pooling_kwargs,
+)
 from evsafe.algos.lagrange import LagrangeConfig, LagrangeMultiplier, LagrangeNetwork
 from evsafe.algos.policies import MultiInputPolicy, SACLagrangianPolicy
 from evsafe.algos.sac_lagrangian import SACLagrangian
@@ -37,6 +42,8 @@ __all__ = [
     "SACLagrangian",
     "SACLagrangianPolicy",
     "StationPoolingExtractor",
+    "StationSummaryExtractor",
     "TradeoffCMDP",
+    "station_features_kwargs",
     "station_pooling_kwargs",
 ]

@@ -14,12 +14,15 @@ It is an SB3 ``BaseFeaturesExtractor``: SAC, DDPG and :class:`~evsafe.algos.SACL
 it unchanged through ``policy_kwargs`` (``features_extractor_class`` /
 ``features_extractor_kwargs``); ``evsafe train`` selects it with ``train.features:
 station_pooling`` (:func:`station_pooling_kwargs` builds the kwargs from the env).
+:class:`StationSummaryExtractor` (``train.features: station_summary``) has no learned encoder:
+it passes on fixed statistics per station (occupancy, and the mean, minimum and maximum of
+each charger feature over the connected EVs).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -33,6 +36,72 @@ CHARGER_BLOCKS: tuple[str, ...] = ("chargers", "chargers_extended")
 GLOBAL_BLOCKS: tuple[str, ...] = ("pv", "prices", "voltages", "time", "tou_ahead")
 #: Features per charger per block.
 FEATURES_PER_CHARGER_BLOCK = 3
+
+
+class _StationLayout(NamedTuple):
+    """Where each charger's features and the global entries sit in the flat observation, and
+    the station-mean pooling matrix (shared by the extractors below)."""
+
+    charger_idx: np.ndarray  # (n_chargers, n_features): observation index of each charger feature
+    global_idx: np.ndarray  # (n_global,): observation indices passed on unchanged
+    pool: np.ndarray  # (n_stations, n_chargers): 1 / n_chargers(s) where charger c is at station s
+
+    @property
+    def n_chargers(self) -> int:
+        return int(self.charger_idx.shape[0])
+
+    @property
+    def n_features(self) -> int:
+        return int(self.charger_idx.shape[1])
+
+    @property
+    def n_stations(self) -> int:
+        return int(self.pool.shape[0])
+
+    @property
+    def n_global(self) -> int:
+        return int(self.global_idx.size)
+
+    @classmethod
+    def parse(cls, who: str, observation_space: spaces.Box, charger_station: Sequence[int],
+              obs_slices: Mapping[str, Sequence[int]]) -> _StationLayout:
+        station = np.asarray(charger_station, dtype=np.int64).reshape(-1)
+        if station.size == 0 or station.min() < 0:
+            raise ValueError(f"{who}: charger_station must be non-negative station indices, got {charger_station!r}")
+        n_obs = int(np.prod(observation_space.shape))
+        slices = {name: (int(b[0]), int(b[1])) for name, b in obs_slices.items()}
+        for name, (start, stop) in slices.items():
+            if not 0 <= start <= stop <= n_obs:
+                raise ValueError(f"{who}: obs_slices[{name!r}] = {(start, stop)} outside the "
+                                 f"observation of {n_obs} entries")
+        charger_blocks = [name for name in CHARGER_BLOCKS if name in slices]
+        if "chargers" not in slices:
+            raise ValueError(f"{who}: obs_slices has no 'chargers' block")
+        n_ch, n_st = station.size, int(station.max()) + 1
+        for name in charger_blocks:
+            start, stop = slices[name]
+            if stop - start != FEATURES_PER_CHARGER_BLOCK * n_ch:
+                raise ValueError(f"{who}: obs_slices[{name!r}] has {stop - start} entries, "
+                                 f"expected {FEATURES_PER_CHARGER_BLOCK} x {n_ch} chargers")
+        global_idx = np.concatenate([np.arange(*slices[name]) for name in GLOBAL_BLOCKS if name in slices]
+                                    or [np.zeros(0, dtype=np.int64)])
+        charger_idx = np.stack([np.arange(*slices[name]).reshape(n_ch, FEATURES_PER_CHARGER_BLOCK)
+                                for name in charger_blocks], axis=1).reshape(n_ch, -1)
+        pool = np.zeros((n_st, n_ch), dtype=np.float32)  # mean over each station's chargers
+        pool[station, np.arange(n_ch)] = 1.0
+        counts = pool.sum(axis=1, keepdims=True)
+        if np.any(counts == 0):
+            raise ValueError(f"{who}: stations {np.flatnonzero(counts[:, 0] == 0).tolist()} have no charger")
+        return cls(charger_idx, global_idx, pool / counts)
+
+    def register(self, module: nn.Module) -> None:
+        """The index tensors and the pooling matrix as (non-persistent) buffers of ``module``:
+        rebuilt from the kwargs on load, moved with ``.to(device)``."""
+        module.register_buffer("charger_idx", th.as_tensor(self.charger_idx, dtype=th.long), persistent=False)
+        module.register_buffer("connected_idx", th.as_tensor(self.charger_idx[:, 0], dtype=th.long), persistent=False)
+        module.register_buffer("global_idx", th.as_tensor(self.global_idx, dtype=th.long), persistent=False)
+        module.register_buffer("pool", th.as_tensor(self.pool), persistent=False)
+        module.register_buffer("station_mask", th.as_tensor(self.pool > 0), persistent=False)
 
 
 class StationPoolingExtractor(BaseFeaturesExtractor):
@@ -61,44 +130,14 @@ class StationPoolingExtractor(BaseFeaturesExtractor):
 
     def __init__(self, observation_space: spaces.Box, charger_station: Sequence[int],
                  obs_slices: Mapping[str, Sequence[int]], hidden: int = 32) -> None:
-        station = np.asarray(charger_station, dtype=np.int64).reshape(-1)
-        if station.size == 0 or station.min() < 0:
-            raise ValueError(f"StationPoolingExtractor: charger_station must be non-negative station indices, got {charger_station!r}")
         if isinstance(hidden, bool) or not isinstance(hidden, (int, np.integer)) or hidden < 1:
             raise ValueError(f"StationPoolingExtractor: hidden must be a positive int, got {hidden!r}")
-        n_obs = int(np.prod(observation_space.shape))
-        slices = {name: (int(b[0]), int(b[1])) for name, b in obs_slices.items()}
-        for name, (start, stop) in slices.items():
-            if not 0 <= start <= stop <= n_obs:
-                raise ValueError(f"StationPoolingExtractor: obs_slices[{name!r}] = {(start, stop)} outside the "
-                                 f"observation of {n_obs} entries")
-        charger_blocks = [name for name in CHARGER_BLOCKS if name in slices]
-        if "chargers" not in slices:
-            raise ValueError("StationPoolingExtractor: obs_slices has no 'chargers' block")
-        n_ch, n_st = station.size, int(station.max()) + 1
-        for name in charger_blocks:
-            start, stop = slices[name]
-            if stop - start != FEATURES_PER_CHARGER_BLOCK * n_ch:
-                raise ValueError(f"StationPoolingExtractor: obs_slices[{name!r}] has {stop - start} entries, "
-                                 f"expected {FEATURES_PER_CHARGER_BLOCK} x {n_ch} chargers")
-        global_idx = np.concatenate([np.arange(*slices[name]) for name in GLOBAL_BLOCKS if name in slices]
-                                    or [np.zeros(0, dtype=np.int64)])
+        layout = _StationLayout.parse("StationPoolingExtractor", observation_space, charger_station, obs_slices)
         hidden = int(hidden)
-        super().__init__(observation_space, features_dim=n_st * hidden + int(global_idx.size))
-        self.n_chargers, self.n_stations, self.hidden = n_ch, n_st, hidden
-        # index tensors (buffers: saved with the model, moved with .to(device))
-        charger_idx = np.stack([np.arange(*slices[name]).reshape(n_ch, FEATURES_PER_CHARGER_BLOCK)
-                                for name in charger_blocks], axis=1).reshape(n_ch, -1)
-        self.register_buffer("charger_idx", th.as_tensor(charger_idx, dtype=th.long), persistent=False)
-        self.register_buffer("connected_idx", th.as_tensor(charger_idx[:, 0], dtype=th.long), persistent=False)
-        self.register_buffer("global_idx", th.as_tensor(global_idx, dtype=th.long), persistent=False)
-        pool = np.zeros((n_st, n_ch), dtype=np.float32)  # mean over each station's chargers
-        pool[station, np.arange(n_ch)] = 1.0
-        counts = pool.sum(axis=1, keepdims=True)
-        if np.any(counts == 0):
-            raise ValueError(f"StationPoolingExtractor: stations {np.flatnonzero(counts[:, 0] == 0).tolist()} have no charger")
-        self.register_buffer("pool", th.as_tensor(pool / counts), persistent=False)
-        self.phi = nn.Sequential(nn.Linear(charger_idx.shape[1], hidden), nn.ReLU(),
+        super().__init__(observation_space, features_dim=layout.n_stations * hidden + layout.n_global)
+        self.n_chargers, self.n_stations, self.hidden = layout.n_chargers, layout.n_stations, hidden
+        layout.register(self)
+        self.phi = nn.Sequential(nn.Linear(layout.n_features, hidden), nn.ReLU(),
                                  nn.Linear(hidden, hidden), nn.ReLU())
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
@@ -109,21 +148,93 @@ class StationPoolingExtractor(BaseFeaturesExtractor):
         return th.cat([z.flatten(1), obs[:, self.global_idx]], dim=1)
 
 
-def station_pooling_kwargs(env: Any, hidden: int = 32) -> dict[str, Any]:
-    """``policy_kwargs`` entries that give a policy :class:`StationPoolingExtractor` for ``env``
-    (an ``EVChargingGridEnv``, a wrapper of one, or an SB3 ``VecEnv`` of them; plain Python
-    values only, so the model saves and loads with SB3's ``save`` / ``load``)."""
+class StationSummaryExtractor(BaseFeaturesExtractor):
+    """Fixed per-station statistics of the connected chargers' features, plus the global entries.
+
+    No learned weights: what a dispatcher would read off a station's panel. For a batch of
+    observations ``obs`` (shape ``(B, n_obs)``), with ``x[b, c]`` charger ``c``'s features after
+    its connected flag (``(B, n_chargers, n_f)``: ``E^r / E^cap`` and time to departure per day
+    length, and for the extended observation laxity, V2G headroom and price advantage) and
+    ``m[b, c]`` its connected flag, each station ``s`` gives
+
+    * its occupancy ``sum_{c in s} m[b, c] / n_chargers(s)`` (1 entry),
+    * the mean, the minimum and the maximum of each feature over its connected chargers
+      (``3 x n_f`` entries; 0 when no EV is connected),
+
+    so ``1 + 3 n_f`` entries per station (16 for the extended observation), followed by the
+    global entries: features of shape ``(B, n_stations x (1 + 3 n_f) + n_global)``; on the
+    stressed preset 4 x 16 + 48 = 112 numbers instead of 1,008. Every feature keeps the
+    observation's own scale (fractions of capacity or of the day, AUD/kWh / price scale).
+
+    Args:
+        observation_space: the env's flat ``Box`` observation space.
+        charger_station: station index of each charger (``EVChargingGridEnv.charger_station``).
+        obs_slices: ``{block: (start, stop)}`` of the observation (``EVChargingGridEnv.obs_slices``).
+
+    Raises:
+        ValueError: the slices do not match the space, a charger block has the wrong length, or
+            ``charger_station`` is malformed.
+    """
+
+    def __init__(self, observation_space: spaces.Box, charger_station: Sequence[int],
+                 obs_slices: Mapping[str, Sequence[int]]) -> None:
+        layout = _StationLayout.parse("StationSummaryExtractor", observation_space, charger_station, obs_slices)
+        n_f = layout.n_features - 1  # features after the connected flag
+        super().__init__(observation_space, features_dim=layout.n_stations * (1 + 3 * n_f) + layout.n_global)
+        self.n_chargers, self.n_stations, self.n_charger_features = layout.n_chargers, layout.n_stations, n_f
+        layout.register(self)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        obs = observations.flatten(1).float()
+        m = obs[:, self.connected_idx]  # (B, n_ch) connected flags
+        x = obs[:, self.charger_idx[:, 1:]]  # (B, n_ch, n_f)
+        occupancy = m @ self.pool.T  # (B, n_st)
+        member = self.station_mask.unsqueeze(0) & (m > 0.5).unsqueeze(1)  # (B, n_st, n_ch)
+        count = member.sum(dim=2, keepdim=True)  # (B, n_st, 1) connected EVs per station
+        xs = x.unsqueeze(1)  # (B, 1, n_ch, n_f)
+        inside = member.unsqueeze(-1)  # (B, n_st, n_ch, 1)
+        mean = th.where(inside, xs, 0.0).sum(dim=2) / count.clamp(min=1)  # (B, n_st, n_f)
+        any_ev = count > 0
+        low = th.where(any_ev, th.where(inside, xs, th.inf).amin(dim=2), 0.0)
+        high = th.where(any_ev, th.where(inside, xs, -th.inf).amax(dim=2), 0.0)
+        stations = th.cat([occupancy.unsqueeze(-1), mean, low, high], dim=2)  # (B, n_st, 1 + 3 n_f)
+        return th.cat([stations.flatten(1), obs[:, self.global_idx]], dim=1)
+
+
+def station_features_kwargs(env: Any, features: str = "station_pooling", hidden: int = 32) -> dict[str, Any]:
+    """``policy_kwargs`` entries that give a policy the features extractor ``features`` for ``env``
+    (an ``EVChargingGridEnv``, a wrapper of one, or an SB3 ``VecEnv`` of them): ``"station_pooling"``
+    (:class:`StationPoolingExtractor`, ``hidden`` units) or ``"station_summary"``
+    (:class:`StationSummaryExtractor`). Plain Python values only, so the model saves and loads
+    with SB3's ``save`` / ``load``.
+
+    Raises:
+        ValueError: an unknown ``features`` name.
+    """
+    if features not in STATION_EXTRACTORS:
+        raise ValueError(f"features: expected one of {tuple(STATION_EXTRACTORS)}, got {features!r}")
     if hasattr(env, "get_attr"):  # a VecEnv: every copy has the same layout
         charger_station = env.get_attr("charger_station", indices=[0])[0]
         obs_slices = env.get_attr("obs_slices", indices=[0])[0]
     else:
         base = env.unwrapped
         charger_station, obs_slices = base.charger_station, base.obs_slices
-    return {
-        "features_extractor_class": StationPoolingExtractor,
-        "features_extractor_kwargs": {
-            "charger_station": [int(s) for s in np.asarray(charger_station).reshape(-1)],
-            "obs_slices": {name: [int(s.start), int(s.stop)] for name, s in obs_slices.items()},
-            "hidden": int(hidden),
-        },
+    kwargs: dict[str, Any] = {
+        "charger_station": [int(s) for s in np.asarray(charger_station).reshape(-1)],
+        "obs_slices": {name: [int(s.start), int(s.stop)] for name, s in obs_slices.items()},
     }
+    if features == "station_pooling":
+        kwargs["hidden"] = int(hidden)
+    return {"features_extractor_class": STATION_EXTRACTORS[features], "features_extractor_kwargs": kwargs}
+
+
+def station_pooling_kwargs(env: Any, hidden: int = 32) -> dict[str, Any]:
+    """:func:`station_features_kwargs` for :class:`StationPoolingExtractor`."""
+    return station_features_kwargs(env, "station_pooling", hidden)
+
+
+#: ``train.features`` names of the extractors above.
+STATION_EXTRACTORS: dict[str, type[BaseFeaturesExtractor]] = {
+    "station_pooling": StationPoolingExtractor,
+    "station_summary": StationSummaryExtractor,
+}

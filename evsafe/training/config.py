@@ -239,8 +239,11 @@ class TrainConfig:
         features: how the actor and critics read the observation: ``"flat"`` (SB3's
             ``FlattenExtractor``, the whole flat vector) or ``"station_pooling"``
             (:class:`evsafe.algos.StationPoolingExtractor`: one MLP shared by every charger,
-            mean-pooled per station, plus the global entries); the same for all algorithms.
-        features_hidden: width of the station-pooling encoder (units per layer and per station).
+            mean-pooled per station, plus the global entries) or ``"station_summary"``
+            (:class:`evsafe.algos.StationSummaryExtractor`: fixed per-station statistics of the
+            connected chargers' features, no learned encoder); the same for all algorithms.
+        features_hidden: width of the station-pooling encoder (units per layer and per station;
+            not used by ``"station_summary"``).
         vec_env: how the ``n_envs`` copies are stepped: ``"dummy"`` (SB3 ``DummyVecEnv`` of
             wrapped ``EVChargingGridEnv``s), ``"batched"`` (:class:`evsafe.envs.BatchedEVChargingGrid`,
             array-stepped, the same transitions; not with the safety filter) or ``"auto"``
@@ -265,7 +268,7 @@ class TrainConfig:
 
 
 #: ``train.features`` values.
-FEATURES = ("flat", "station_pooling")
+FEATURES = ("flat", "station_pooling", "station_summary")
 #: ``train.vec_env`` values.
 VEC_ENVS = ("dummy", "batched", "auto")
 

@@ -136,10 +136,10 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
     policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
     policy_kwargs.setdefault("net_arch", list(extra["net_arch"]))
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
-    if config.train.features == "station_pooling":
-        from evsafe.algos.extractors import station_pooling_kwargs
+    if config.train.features != "flat":
+        from evsafe.algos.extractors import station_features_kwargs
 
-        policy_kwargs.update(station_pooling_kwargs(env, hidden=config.train.features_hidden))
+        policy_kwargs.update(station_features_kwargs(env, config.train.features, hidden=config.train.features_hidden))
     common = dict(env=env, seed=config.seed, tensorboard_log=tensorboard_log, verbose=0,
                   policy_kwargs=policy_kwargs, device="cpu")
     if spec.action_noise:
