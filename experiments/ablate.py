@@ -6,7 +6,7 @@ score each on the validation days carved from the train split (never the test da
 
 Each variant is a named set of overrides (``VARIANTS`` below: env keys, algorithm keys, train
 keys). Prints and appends one row per run to ``<out>/ablation.csv`` (variant, algo, seed,
-validation cost AUD, unfinished kWh, VVN, VVA p.u., wall seconds), then the mean ± std per
+validation cost AUD, unfinished kWh, VVN, VVA p.u., wall seconds), then the mean ± sample std per
 (variant, algo). Same seed, same numbers.
 """
 
@@ -154,8 +154,9 @@ def main() -> None:
         c = np.array([r["cost_aud"] for r in rs])
         u = np.array([r["unfinished_kwh"] for r in rs])
         n = np.array([r["vvn"] for r in rs])
-        print(f"{variant:>16} {algo:>5}  cost {c.mean():8.1f} ± {c.std():6.1f}  UD {u.mean():7.1f} ± {u.std():6.1f}"
-              f"  VVN {n.mean():5.1f} ± {n.std():4.1f}  (n={len(rs)})")
+        ddof = 1 if len(rs) > 1 else 0  # sample std over seeds, as every table of the project
+        print(f"{variant:>16} {algo:>5}  cost {c.mean():8.1f} ± {c.std(ddof=ddof):6.1f}  UD {u.mean():7.1f} ± "
+              f"{u.std(ddof=ddof):6.1f}  VVN {n.mean():5.1f} ± {n.std(ddof=ddof):4.1f}  (n={len(rs)})")
 
 
 if __name__ == "__main__":

@@ -102,6 +102,8 @@ class _StationLayout(NamedTuple):
         module.register_buffer("global_idx", th.as_tensor(self.global_idx, dtype=th.long), persistent=False)
         module.register_buffer("pool", th.as_tensor(self.pool), persistent=False)
         module.register_buffer("station_mask", th.as_tensor(self.pool > 0), persistent=False)
+        module.register_buffer("charger_station", th.as_tensor(self.pool.argmax(axis=0), dtype=th.long),
+                               persistent=False)
 
 
 class StationPoolingExtractor(BaseFeaturesExtractor):
@@ -183,20 +185,30 @@ class StationSummaryExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=layout.n_stations * (1 + 3 * n_f) + layout.n_global)
         self.n_chargers, self.n_stations, self.n_charger_features = layout.n_chargers, layout.n_stations, n_f
         layout.register(self)
+        # each charger block is contiguous (3 entries per charger): read it as a view, not a gather
+        starts = layout.charger_idx[0, ::FEATURES_PER_CHARGER_BLOCK]
+        self.charger_blocks = tuple((int(a), int(a) + FEATURES_PER_CHARGER_BLOCK * layout.n_chargers) for a in starts)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         obs = observations.flatten(1).float()
-        m = obs[:, self.connected_idx]  # (B, n_ch) connected flags
-        x = obs[:, self.charger_idx[:, 1:]]  # (B, n_ch, n_f)
-        occupancy = m @ self.pool.T  # (B, n_st)
-        member = self.station_mask.unsqueeze(0) & (m > 0.5).unsqueeze(1)  # (B, n_st, n_ch)
-        count = member.sum(dim=2, keepdim=True)  # (B, n_st, 1) connected EVs per station
-        xs = x.unsqueeze(1)  # (B, 1, n_ch, n_f)
-        inside = member.unsqueeze(-1)  # (B, n_st, n_ch, 1)
-        mean = th.where(inside, xs, 0.0).sum(dim=2) / count.clamp(min=1)  # (B, n_st, n_f)
-        any_ev = count > 0
-        low = th.where(any_ev, th.where(inside, xs, th.inf).amin(dim=2), 0.0)
-        high = th.where(any_ev, th.where(inside, xs, -th.inf).amax(dim=2), 0.0)
+        batch = obs.shape[0]
+        per_charger = th.cat([obs[:, a:b].reshape(batch, self.n_chargers, FEATURES_PER_CHARGER_BLOCK)
+                              for a, b in self.charger_blocks], dim=2)  # (B, n_ch, 1 + n_f)
+        m = per_charger[:, :, 0] > 0.5  # (B, n_ch) connected
+        x = per_charger[:, :, 1:]  # (B, n_ch, n_f)
+        occupancy = m.float() @ self.pool.T  # (B, n_st)
+        count = m.float() @ self.station_mask.float().T  # (B, n_st) connected EVs per station
+        inside = m.unsqueeze(-1)
+        mean = th.einsum("sc,bcf->bsf", self.station_mask.float(), th.where(inside, x, 0.0))
+        mean = mean / count.clamp(min=1.0).unsqueeze(-1)  # (B, n_st, n_f)
+        # per-station min / max: one scatter over the chargers (each belongs to one station)
+        index = self.charger_station.view(1, -1, 1).expand_as(x)
+        low = x.new_full((batch, self.n_stations, self.n_charger_features), th.inf)
+        low = low.scatter_reduce(1, index, th.where(inside, x, th.inf), reduce="amin")
+        high = x.new_full((batch, self.n_stations, self.n_charger_features), -th.inf)
+        high = high.scatter_reduce(1, index, th.where(inside, x, -th.inf), reduce="amax")
+        any_ev = (count > 0).unsqueeze(-1)
+        low, high = th.where(any_ev, low, 0.0), th.where(any_ev, high, 0.0)
         stations = th.cat([occupancy.unsqueeze(-1), mean, low, high], dim=2)  # (B, n_st, 1 + 3 n_f)
         return th.cat([stations.flatten(1), obs[:, self.global_idx]], dim=1)
 
