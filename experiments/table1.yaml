@@ -53,7 +53,7 @@ train:
   demo_critic_steps: 2000
   demo_cache_dir: null
   select_model: validation
-  features: flat
+  features: station_summary
   features_hidden: 32
   vec_env: auto
 algos:
@@ -70,7 +70,7 @@ algos:
     - 256
     - 256
     ent_coef: 0.001
-    n_steps: 16
+    n_steps: 1
     cost_limit: null
     cost_limit_fraction: 0.1
     lambda_init: 0.0
@@ -93,7 +93,7 @@ algos:
     - 256
     - 256
     ent_coef: 0.001
-    n_steps: 16
+    n_steps: 1
     cost_penalty_mu: 10.0
   ddpg:
     learning_rate: 0.001
@@ -107,6 +107,6 @@ algos:
     net_arch:
     - 256
     - 256
-    n_steps: 16
+    n_steps: 1
     action_noise_sigma: 0.1
     cost_penalty_mu: 10.0

@@ -40,6 +40,7 @@ train:
   checkpoint_every_episodes: 10
   n_envs: 1
   energy_credit_aud_per_kwh: 0.0
+  features: flat
 algos:
   sacl:
     learning_rate: 0.0003

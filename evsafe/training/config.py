@@ -88,7 +88,9 @@ class AlgoSpec:
 COST_LIMIT_FRACTION = 0.1
 
 #: The algorithms. Built-in hyperparameters chosen by the measured studies in docs/tuning.md:
-#: 16-step returns (``n_steps``, an SB3 feature; SACL sums costs the same way); a fixed entropy
+#: 1-step returns (``n_steps`` 1; on the stressed validation days, 3 seeds each, cheaper than
+#: 16-step returns for all three: SACL 3,161 against 3,338 AUD, DDPG 3,167 against 3,452, SAC
+#: 3,302 against 3,367, inside SAC's spread; SACL sums costs over the same n steps); a fixed entropy
 #: coefficient of 0.001 for SAC and SACL (0.01 under the paper's formulation; with the energy
 #: credit of ``train.energy_credit_aud_per_kwh`` the per-step rewards are about ten times smaller
 #: and 0.01 keeps the policy near its random start); for SACL a slow multiplier (``lambda_lr``
@@ -99,18 +101,18 @@ COST_LIMIT_FRACTION = 0.1
 ALGO_TABLE: dict[str, AlgoSpec] = {
     "sacl": AlgoSpec(
         "sacl", "evsafe.algos:SACLagrangian",
-        {**_common(), "ent_coef": 0.001, "n_steps": 16, "cost_limit": None,
+        {**_common(), "ent_coef": 0.001, "n_steps": 1, "cost_limit": None,
          "cost_limit_fraction": COST_LIMIT_FRACTION, "lambda_init": 0.0,
          "lambda_lr": 1.0e-3, "lambda_max": 20.0, "constraint_estimate": "episode",
          "cost_window_episodes": 5, "policy_kwargs": {"n_cost_critics": 2}},
         extra_keys=frozenset({"net_arch", "cost_limit_fraction"}), logs_cost=True),
     "sac": AlgoSpec(
         "sac", "stable_baselines3:SAC",
-        {**_common(), "ent_coef": 0.001, "n_steps": 16, "cost_penalty_mu": 10.0},
+        {**_common(), "ent_coef": 0.001, "n_steps": 1, "cost_penalty_mu": 10.0},
         extra_keys=frozenset({"net_arch", "cost_penalty_mu"}), penalised=True),
     "ddpg": AlgoSpec(
         "ddpg", "stable_baselines3:DDPG",
-        {**_common(), "learning_rate": 1.0e-3, "n_steps": 16, "action_noise_sigma": 0.1, "cost_penalty_mu": 10.0},
+        {**_common(), "learning_rate": 1.0e-3, "n_steps": 1, "action_noise_sigma": 0.1, "cost_penalty_mu": 10.0},
         extra_keys=frozenset({"net_arch", "action_noise_sigma", "cost_penalty_mu"}), penalised=True,
         action_noise=True),
 }
@@ -236,7 +238,8 @@ class TrainConfig:
             that scores best by the algorithm's own objective
             (:func:`evsafe.training.run.selection_score`), the last one kept as
             ``final_model.zip``.
-        features: how the actor and critics read the observation: ``"flat"`` (SB3's
+        features: how the actor and critics read the observation (default
+            ``"station_summary"``, chosen on the stressed validation days, docs/tuning.md): ``"flat"`` (SB3's
             ``FlattenExtractor``, the whole flat vector) or ``"station_pooling"``
             (:class:`evsafe.algos.StationPoolingExtractor`: one MLP shared by every charger,
             mean-pooled per station, plus the global entries) or ``"station_summary"``
@@ -262,7 +265,7 @@ class TrainConfig:
     demo_critic_steps: int = 2000
     demo_cache_dir: str | None = None
     select_model: str = "validation"
-    features: str = "flat"
+    features: str = "station_summary"
     features_hidden: int = 32
     vec_env: str = "auto"
 
