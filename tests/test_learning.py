@@ -2,8 +2,8 @@
 ends cheaper than idle charging, than uncontrolled charging and than its own untrained policy.
 
 Fixed seed, small networks, about 30 s on one core. The formulation (action mode, observation,
-trading, reward credit) is the built-in default of ``ExperimentConfig``, so the test follows
-the defaults that ``evsafe train`` uses.
+trading, reward credit, features extractor, n-step returns) is the built-in default of
+``ExperimentConfig``, so the test follows the defaults that ``evsafe train`` uses.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import torch
 from stable_baselines3 import SAC
 
 from evsafe import evaluate
+from evsafe.algos import station_features_kwargs
 from evsafe.baselines import uncontrolled
 from evsafe.data import ScenarioSet
 from evsafe.envs import EnergyCreditReward, EVChargingGridEnv
@@ -28,9 +29,12 @@ def test_sac_learns_to_beat_idle_uncontrolled_and_its_untrained_self():
     train_env = EnergyCreditReward(env, config.train.energy_credit_aud_per_kwh) \
         if config.train.energy_credit_aud_per_kwh > 0 else env
     params = config.algo_params("sac")
+    policy_kwargs = {"net_arch": [64, 64]}
+    if config.train.features != "flat":  # the built-in features extractor
+        policy_kwargs.update(station_features_kwargs(env, config.train.features, config.train.features_hidden))
     model = SAC("MlpPolicy", train_env, seed=0, device="cpu", learning_rate=1e-3, buffer_size=10_000,
                 learning_starts=192, batch_size=64, gamma=params["gamma"], n_steps=params["n_steps"],
-                ent_coef=params["ent_coef"], policy_kwargs={"net_arch": [64, 64]})
+                ent_coef=params["ent_coef"], policy_kwargs=policy_kwargs)
     eval_env = EVChargingGridEnv(config=config.env, scenarios=days)
     untrained = evaluate(model, env=eval_env).totals["cost_aud"]
     model.learn(30 * 96)  # 30 days on the two days: about 20 s on one core
