@@ -17,7 +17,7 @@ tariff, every other input the preset's (stations, sessions, PV, base load, whole
 
 For each it solves the AC-safe oracle and ``oracle(voltage_limits=False)`` per day and prints
 their costs, the price of safety (AC-safe / floor - 1) and the floor's AC violations. Runtime:
-about 1 minute per tariff for 4 days on an idle core (the AC-safe oracle dominates).
+about 75 s per tariff for 4 days on a free core (measured 72-78 s; the AC-safe oracle dominates).
 
 Usage::
 
