@@ -44,6 +44,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "station_pooling_batched": {"train": {"features": "station_pooling", "vec_env": "batched"}},
     "batched_env": {"train": {"vec_env": "batched"}},
     "station_summary": {"train": {"features": "station_summary"}},
+    "cost_limit_fraction_0.05": {"algos": {"sacl": {"cost_limit_fraction": 0.05}}},
+    "cost_limit_fraction_0.02": {"algos": {"sacl": {"cost_limit_fraction": 0.02}}},
     "station_summary_n_steps_1": {"train": {"features": "station_summary"},
                                   "algos": {a: {"n_steps": 1} for a in ("sac", "sacl", "ddpg")}},
     "gradient_steps_2": {"algos": {a: {"gradient_steps": 2} for a in ("sac", "sacl", "ddpg")}},
