@@ -45,6 +45,8 @@ class _StationLayout(NamedTuple):
     charger_idx: np.ndarray  # (n_chargers, n_features): observation index of each charger feature
     global_idx: np.ndarray  # (n_global,): observation indices passed on unchanged
     pool: np.ndarray  # (n_stations, n_chargers): 1 / n_chargers(s) where charger c is at station s
+    # register() adds the derived buffers: ``members`` (1 where charger c is at station s) and
+    # ``charger_station`` (each charger's station index)
 
     @property
     def n_chargers(self) -> int:
@@ -101,7 +103,7 @@ class _StationLayout(NamedTuple):
         module.register_buffer("connected_idx", th.as_tensor(self.charger_idx[:, 0], dtype=th.long), persistent=False)
         module.register_buffer("global_idx", th.as_tensor(self.global_idx, dtype=th.long), persistent=False)
         module.register_buffer("pool", th.as_tensor(self.pool), persistent=False)
-        module.register_buffer("station_mask", th.as_tensor(self.pool > 0), persistent=False)
+        module.register_buffer("members", th.as_tensor((self.pool > 0).astype(np.float32)), persistent=False)
         module.register_buffer("charger_station", th.as_tensor(self.pool.argmax(axis=0), dtype=th.long),
                                persistent=False)
 
@@ -197,9 +199,9 @@ class StationSummaryExtractor(BaseFeaturesExtractor):
         m = per_charger[:, :, 0] > 0.5  # (B, n_ch) connected
         x = per_charger[:, :, 1:]  # (B, n_ch, n_f)
         occupancy = m.float() @ self.pool.T  # (B, n_st)
-        count = m.float() @ self.station_mask.float().T  # (B, n_st) connected EVs per station
+        count = m.float() @ self.members.T  # (B, n_st) connected EVs per station
         inside = m.unsqueeze(-1)
-        mean = th.einsum("sc,bcf->bsf", self.station_mask.float(), th.where(inside, x, 0.0))
+        mean = th.einsum("sc,bcf->bsf", self.members, th.where(inside, x, 0.0))
         mean = mean / count.clamp(min=1.0).unsqueeze(-1)  # (B, n_st, n_f)
         # per-station min / max: one scatter over the chargers (each belongs to one station)
         index = self.charger_station.view(1, -1, 1).expand_as(x)
