@@ -95,6 +95,30 @@ def test_summary_equals_hand_computed_statistics(env):
     assert (x[:, :, 0] > 0).sum() > 0
 
 
+def test_summary_batch_cache_is_shared_and_never_stale(env):
+    """The features are kept on the batch tensor: a second instance with the same layout reuses
+    them (the same numbers as its own computation), an in-place change of the batch or a batch
+    that requires a gradient is computed afresh, and another layout never sees them."""
+    kwargs = station_features_kwargs(env, "station_summary")["features_extractor_kwargs"]
+    first, second = (StationSummaryExtractor(env.observation_space, **kwargs) for _ in range(2))
+    obs = th.as_tensor(_observations(env))
+    fresh = second._summary(obs.clone())
+    out = first(obs)
+    assert second(obs) is out  # computed once for both instances
+    assert th.equal(out, fresh)
+    before = out.clone()
+    obs[:, env.obs_slices["pv"]] += 0.5  # in place: the cached entry is stale now
+    changed = second(obs)
+    assert changed is not out and th.equal(changed, second._summary(obs.clone()))
+    assert not th.equal(changed, before)
+    grad_obs = obs.clone().requires_grad_(True)
+    assert first(grad_obs) is not first(grad_obs)  # no cache for a batch that requires a gradient
+    other = dict(kwargs, charger_station=[int(s) % 2 for s in kwargs["charger_station"]])  # 2 stations
+    other_ext = StationSummaryExtractor(env.observation_space, **other)
+    assert other_ext(obs).shape[1] == other_ext.features_dim != second.features_dim
+    assert th.equal(other_ext(obs), other_ext._summary(obs.clone()))
+
+
 @pytest.mark.parametrize("cls", [StationPoolingExtractor, StationSummaryExtractor])
 def test_invariant_to_which_charger_of_a_station_an_ev_uses(env, cls):
     name = "station_pooling" if cls is StationPoolingExtractor else "station_summary"

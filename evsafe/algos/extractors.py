@@ -190,8 +190,36 @@ class StationSummaryExtractor(BaseFeaturesExtractor):
         # each charger block is contiguous (3 entries per charger): read it as a view, not a gather
         starts = layout.charger_idx[0, ::FEATURES_PER_CHARGER_BLOCK]
         self.charger_blocks = tuple((int(a), int(a) + FEATURES_PER_CHARGER_BLOCK * layout.n_chargers) for a in starts)
+        # what makes two instances compute the same features (see forward's batch cache)
+        self._layout_key = (tuple(int(s) for s in layout.pool.argmax(axis=0)), self.charger_blocks,
+                            tuple(int(i) for i in layout.global_idx))
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
+        """The features of a batch (shape ``(B, features_dim)``).
+
+        The features depend on nothing but the observations, and one SAC / SACL / TD3 gradient
+        step hands the same sampled batch to the actor, the critics, their targets and the cost
+        critics (each with its own instance of this extractor: SB3's
+        ``share_features_extractor=False``). So the result is kept on the batch tensor itself, as
+        the attribute ``_evsafe_station_summary`` keyed by the layout, and the other instances
+        (and repeated calls) reuse it instead of recomputing it: 2 computations per gradient step
+        instead of 8 for SACL, the same numbers. The entry dies with the batch; it is not used
+        when the batch was modified in place since (its ``_version`` changed) or when it
+        requires a gradient."""
+        if observations.requires_grad:
+            return self._summary(observations)
+        cache = getattr(observations, "_evsafe_station_summary", None)
+        entry = cache.get(self._layout_key) if cache is not None else None
+        if entry is not None and entry[0] == observations._version and entry[1].device == self.pool.device:
+            return entry[1]
+        features = self._summary(observations)
+        if cache is None:
+            cache = {}
+            observations._evsafe_station_summary = cache
+        cache[self._layout_key] = (observations._version, features)
+        return features
+
+    def _summary(self, observations: th.Tensor) -> th.Tensor:
         obs = observations.flatten(1).float()
         batch = obs.shape[0]
         per_charger = th.cat([obs[:, a:b].reshape(batch, self.n_chargers, FEATURES_PER_CHARGER_BLOCK)
