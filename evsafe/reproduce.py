@@ -2,7 +2,9 @@
 policies, all evaluated on the same test days, with the paper's figures.
 
 Every training run is a :class:`RunSpec`, executed by :func:`run_one` (a pure function of
-its spec: same spec, same numbers). A backend maps :func:`run_one` over the specs:
+its spec: same spec, same numbers), and every reference-policy evaluation a :class:`BaselineSpec`
+(:func:`run_baseline`), scheduled in the same pool: the slow ones (:data:`SLOW_REFERENCE_POLICIES`)
+before the training runs, the others after them. A backend maps them over its workers:
 ``"local"`` uses a process pool on this machine, ``"ray"`` submits each spec as a Ray task
 (see :mod:`evsafe.sweep`). A run that raises is retried once; if it fails again its row is
 kept in the results with ``status="failed"`` and the error, never silently dropped.
@@ -197,6 +199,57 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     return row
 
 
+@dataclass(frozen=True)
+class BaselineSpec:
+    """One reference-policy evaluation of the sweep (picklable): run in the same worker pool as the
+    training runs, so the reference policies (the MPC re-solves an LP at every step) overlap them
+    instead of following them."""
+
+    name: str
+    config: dict[str, Any] = field(compare=False)
+    out_dir: str = field(compare=False, default="")
+    safety_filter: bool = False
+
+    @property
+    def label(self) -> str:
+        """The policy's row in Table I: ``name`` or ``name+filter``."""
+        return self.name + (FILTER_SUFFIX if self.safety_filter else "")
+
+
+#: The reference policies that take longest (LP solves per day or per step): scheduled before the
+#: training runs so that they finish while the runs train; the others follow the runs.
+SLOW_REFERENCE_POLICIES: tuple[str, ...] = ("mpc", "oracle", "oracle_unconstrained")
+
+
+def baseline_specs(base: ExperimentConfig, out_dir: Path, safety_filter: bool) -> list[BaselineSpec]:
+    """The reference-policy evaluations of Table I: every policy of :data:`REFERENCE_POLICIES`, and
+    those of :data:`FILTERED_REFERENCE_POLICIES` also behind the filter when ``safety_filter``."""
+    raw = base.to_dict()
+    specs = []
+    for name in REFERENCE_POLICIES:
+        specs.append(BaselineSpec(name, raw, str((out_dir / "baselines" / name).resolve())))
+        if safety_filter and name in FILTERED_REFERENCE_POLICIES:
+            specs.append(BaselineSpec(name, raw, str((out_dir / "baselines" / (name + FILTER_SUFFIX)).resolve()),
+                                      safety_filter=True))
+    return specs
+
+
+def run_baseline(spec: BaselineSpec) -> dict[str, Any]:
+    """Evaluate one reference policy on the test days (writing its tables into ``spec.out_dir``);
+    returns ``{"label", "totals" (Series), "days" (DataFrame)}``. An error is raised, not retried:
+    a reference policy is deterministic, so a second try would fail the same way."""
+    from evsafe.evaluation import evaluate_baseline
+
+    config = config_from_dict(spec.config, source=f"reference policy {spec.label}")
+    result = evaluate_baseline(spec.name, config, out_dir=spec.out_dir, safety_filter=spec.safety_filter)
+    return {"label": spec.label, "totals": result.totals, "days": result.days}
+
+
+def _run_task(spec: RunSpec | BaselineSpec) -> dict[str, Any]:
+    """What the sweep's workers run: a reference-policy evaluation or a training run."""
+    return run_baseline(spec) if isinstance(spec, BaselineSpec) else _run_with_retry(spec)
+
+
 def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
     """:func:`run_one`, retried once; a second failure becomes a ``status="failed"`` row."""
     error = ""
@@ -235,24 +288,19 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
         raise ValueError(f"--filtered-training-seeds must be >= 0, got {n_filtered}")
     specs = sweep_specs(base, n_seeds, options.beta_sweep, out_dir, filtered_training_seeds=n_filtered,
                         evaluate_filtered=options.safety_filter)
-    rows = map_runs(_run_with_retry, specs, backend=options.backend, workers=options.workers,
-                    address=options.address, progress=options.progress)
+    references = baseline_specs(base, out_dir, options.safety_filter)
+    slow = [r for r in references if r.name in SLOW_REFERENCE_POLICIES]
+    tasks = [*slow, *specs, *(r for r in references if r.name not in SLOW_REFERENCE_POLICIES)]
+    results = map_runs(_run_task, tasks, backend=options.backend, workers=options.workers,
+                       address=options.address, progress=options.progress)
+    rows = [row for task, row in zip(tasks, results, strict=True) if isinstance(task, RunSpec)]
     runs = pd.DataFrame(rows)
     runs["run_dir"] = [str(Path(d).relative_to(out_dir.resolve())) for d in runs["run_dir"]]
     runs.to_csv(out_dir / "runs.csv", index=False)  # written again below with the idle-safe VVN
 
-    from evsafe.evaluation import evaluate_baseline
-
-    baselines, days = {}, {}
-    for name in REFERENCE_POLICIES:
-        result = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / name, progress=options.progress,
-                                   safety_filter=False)
-        baselines[name], days[name] = result.totals, result.days
-        if options.safety_filter and name in FILTERED_REFERENCE_POLICIES:
-            fname = name + FILTER_SUFFIX
-            result = evaluate_baseline(name, base, out_dir=out_dir / "baselines" / fname, progress=options.progress,
-                                       safety_filter=True)
-            baselines[fname], days[fname] = result.totals, result.days
+    by_label = {row["label"]: row for task, row in zip(tasks, results, strict=True) if isinstance(task, BaselineSpec)}
+    baselines = {r.label: by_label[r.label]["totals"] for r in references}  # Table I's row order
+    days = {r.label: by_label[r.label]["days"] for r in references}
     idle_safe = idle_safe_days(base)
     for name, frame in days.items():
         baselines[name] = pd.concat([baselines[name], pd.Series({"vvn_idle_safe": idle_safe_vvn(frame, idle_safe)})])

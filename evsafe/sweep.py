@@ -36,7 +36,7 @@ def map_runs(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], backend: str
     from tqdm import tqdm
 
     def bar(results):
-        return tqdm(results, total=len(specs), desc="training runs", unit="run", disable=not progress,
+        return tqdm(results, total=len(specs), desc="sweep runs", unit="run", disable=not progress,
                     file=sys.stderr, dynamic_ncols=True)
 
     if workers == 1 or len(specs) <= 1:

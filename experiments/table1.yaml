@@ -72,7 +72,7 @@ algos:
     ent_coef: 0.001
     n_steps: 1
     cost_limit: null
-    cost_limit_fraction: 0.1
+    cost_limit_fraction: 0.05
     lambda_init: 0.0
     lambda_lr: 0.001
     lambda_max: 20.0

@@ -57,6 +57,14 @@ def test_failed_run_is_retried_once_then_reported(tmp_path):
     assert table.loc["sacl", "failed"] == 1 and table.loc["sacl", "seeds"] == 0
     assert table.loc["sac", "seeds"] == 1 and table.loc["sac", "failed"] == 0
     assert "(1 failed)" in (out / "table1.md").read_text()
+    # the reference policies ran in the workers' pool: the same totals as evaluated here, in-process
+    from evsafe.evaluation import evaluate_baseline
+
+    for name in ("mpc", "rule_based"):
+        direct = evaluate_baseline(name, config, safety_filter=False).totals
+        assert table.loc[name, "cost_aud"] == pytest.approx(float(direct["cost_aud"]), rel=1e-5)
+        assert table.loc[name, "vvn"] == float(direct["vvn"])
+    assert (out / "baselines" / "mpc").is_dir() and (out / "baselines" / "rule_based+filter").is_dir()
 
 
 def test_ray_and_local_backends_write_identical_tables(tmp_path):

@@ -8,7 +8,7 @@ An experiment file (see ``experiments/*.yaml``) has these top-level keys, each o
     data: {dir: null, ...}     # DataConfig: real-data files, or the embedded default when all are null
     train: {episodes: 200, ...}  # TrainConfig
     algos:                     # rl-zoo style: SB3 constructor keyword arguments per algorithm
-      sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit_fraction: 0.1}
+      sacl: {learning_rate: 3.0e-4, net_arch: [256, 256], cost_limit_fraction: 0.05}
       sac: {..., cost_penalty_mu: 10.0}
       ddpg: {..., action_noise_sigma: 0.1, cost_penalty_mu: 10.0}
     safety_filter: {enabled: false, ac_flows: 4, ...}  # evsafe.safety.SafetyFilterConfig
@@ -84,8 +84,10 @@ class AlgoSpec:
 #: the run's beta and training voltage model) of uncontrolled charging on the run's train days,
 #: so the budget is in the units of ``c_t`` at every beta and binds at each of them
 #: (:func:`evsafe.training.run.uncontrolled_daily_cost`). An explicit ``cost_limit`` number with
-#: ``cost_limit_fraction: null`` sets ``d`` directly.
-COST_LIMIT_FRACTION = 0.1
+#: ``cost_limit_fraction: null`` sets ``d`` directly. 0.05 was chosen on the stressed preset's 12
+#: validation days (docs/tuning.md, 3 seeds, exact AC): 54.3 +- 7.5 violating bus-steps at
+#: 3,113.9 AUD against 70.7 +- 14.5 at 3,095.1 with 0.1 (0.02: 60.3 +- 20.0 at 3,105.4).
+COST_LIMIT_FRACTION = 0.05
 
 #: The algorithms. Built-in hyperparameters chosen by the measured studies in docs/tuning.md:
 #: 1-step returns (``n_steps`` 1; on the stressed validation days, 3 seeds each, cheaper than
