@@ -1,0 +1,93 @@
+"""More seeds for Table I's learner rows, and how sure the SACL-against-SAC comparison is.
+
+The sweep's own run code (``evsafe.reproduce.run_one``: the built-in settings of
+experiments/table1.yaml, model selection on the validation days, the 15 test days judged under
+exact AC, and again behind the safety filter) for seeds beyond the sweep's five, in a process pool:
+
+    python experiments/extra_seeds.py OUT --sweep docs/results/table1_stressed --algos sacl,sac --seeds 5-9
+
+Writes ``OUT/runs/<algo>_seed<k>_beta0.5/`` and one ``OUT/row_<run>.csv`` per run (the columns
+of the sweep's ``runs.csv``; unfinished runs resume), then ``OUT/runs_all_seeds.csv``: these rows
+with the sweep's rows at the base beta (``--sweep``: a folder written by ``evsafe reproduce``).
+Prints each algorithm's mean ± sample std over all its seeds and, for every pair of algorithms,
+the difference of the means with Welch's two-sided t-test p-value (scipy): a p-value above 0.05 says
+the difference is inside the seed-to-seed spread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import pandas as pd
+from scipy import stats
+
+from evsafe.reproduce import run_one, sweep_specs
+from evsafe.sweep import map_runs
+from evsafe.training.config import ALGOS, ExperimentConfig
+
+METRICS = ("cost_aud", "vvn", "vva_pu", "unfinished_kwh", "cost_aud_filtered", "vvn_filtered")
+
+
+def _seeds(text: str) -> list[int]:
+    if "-" in text:
+        first, last = (int(v) for v in text.split("-"))
+        return list(range(first, last + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def _run(spec) -> dict:
+    row = run_one(spec)
+    with open(Path(spec.run_dir).parent.parent / f"row_{spec.name}.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(row))
+        writer.writeheader()
+        writer.writerow(row)
+    return row
+
+
+def compare(rows: pd.DataFrame) -> str:
+    """Mean ± sample std per algorithm, and Welch's t-test for every pair, as text."""
+    lines = []
+    groups = {algo: frame for algo, frame in rows.groupby("algo", sort=False)}
+    for algo, frame in groups.items():
+        cells = ", ".join(f"{m} {frame[m].mean():.3f} ± {frame[m].std(ddof=1):.3f}" for m in METRICS if m in frame)
+        lines.append(f"{algo} ({len(frame)} seeds): {cells}")
+    names = list(groups)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            for m in ("cost_aud", "vvn", "vva_pu"):
+                x, y = groups[a][m], groups[b][m]
+                test = stats.ttest_ind(x, y, equal_var=False)
+                lines.append(f"{a} - {b} {m}: {x.mean() - y.mean():+.3f} (Welch p = {test.pvalue:.3f})")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--sweep", type=Path, default=None, help="an evsafe reproduce folder whose runs.csv joins")
+    parser.add_argument("--algos", default="sacl,sac")
+    parser.add_argument("--seeds", default="5-9", help="'5-9' or '5,6,7'")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    algos, seeds = args.algos.split(","), _seeds(args.seeds)
+    unknown = [a for a in algos if a not in ALGOS]
+    if unknown:
+        raise SystemExit(f"--algos: unknown {unknown}; choose from {ALGOS}")
+    base = ExperimentConfig()
+    specs = [s for s in sweep_specs(base, max(seeds) + 1, False, args.out, 0, evaluate_filtered=True)
+             if s.algo in algos and s.seed in seeds]
+    rows = pd.DataFrame(map_runs(_run, specs, workers=args.workers))
+    if args.sweep is not None:
+        swept = pd.read_csv(args.sweep / "runs.csv")
+        swept = swept[(swept["algo"].isin(algos)) & (~swept["safety_filter"].astype(bool))
+                      & (swept["beta"] == float(base.env.beta)) & (swept["status"] == "ok")]
+        rows = pd.concat([swept, rows], ignore_index=True)
+    rows = rows.sort_values(["algo", "seed"], key=lambda c: c.map(algos.index) if c.name == "algo" else c)
+    rows.to_csv(args.out / "runs_all_seeds.csv", index=False)
+    print(compare(rows))
+
+
+if __name__ == "__main__":
+    main()
