@@ -105,7 +105,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
     _add_preset(p)
     p.add_argument("--out", default="results", help="results folder (default: ./results)")
-    p.add_argument("--no-progress", action="store_true", help="hide the bar of finished training runs")
+    p.add_argument("--no-progress", action="store_true", help="hide the bar of finished sweep runs")
 
     p = sub.add_parser("tune", help="Optuna hyperparameter search scored on validation days carved from train")
     p.add_argument("--algo", choices=ALGOS, default="sacl")

@@ -100,7 +100,7 @@ class ReproduceOptions:
         beta_sweep: also train SACL at beta in {0, 0.5, 1} for Fig. 4.
         data_dir: real-data folder (``None``: embedded default scenarios).
         preset: scenario preset (``None``: the config's, by default ``"stressed"``).
-        progress: show a bar of finished training runs on stderr (local backend).
+        progress: show a bar of finished sweep runs (training runs and reference-policy evaluations) on stderr (local backend).
         safety_filter: also evaluate every learner run, ``uncontrolled`` and ``rule_based`` behind
             the voltage safety filter (the config's ``safety_filter`` settings) for the ``+filter`` rows.
         filtered_training_seeds: seeds of SACL and SAC also trained behind the filter (``None``:
