@@ -24,7 +24,7 @@ from evsafe.training.config import ExperimentConfig, with_overrides
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("out", type=Path)
-    parser.add_argument("--fraction", type=float, default=0.05, help="cost_limit_fraction (built-in: 0.1)")
+    parser.add_argument("--fraction", type=float, default=0.05, help="cost_limit_fraction (built-in: 0.05 since 2026-12-15; 0.1 before)")
     parser.add_argument("--seeds", default="0,1,2,3,4")
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
