@@ -20,9 +20,9 @@ steps at which the filter changed the powers and its AC flows per step. One proc
 A third table (``--batched-steps > 0``) times :class:`evsafe.envs.BatchedEVChargingGrid` in the
 training formulation (``DEFAULT_ENV`` with the chosen voltage model; the networks' default
 station layouts): env steps/s = K x vec-env steps / time, uniform random actions, auto-resets
-included, for every K of ``--batch-sizes`` and network of ``--networks``. With ``--info-cost`` each
+included (every train day's tables built before the timing), for every K of ``--batch-sizes`` and network of ``--networks``. With ``--info-cost`` each
 row also gives the share of that time spent building the K ``info`` dicts of a step
-(:func:`evsafe.envs.batched.infos_from_columns`, timed on the columns of one real step) and the
+(:func:`evsafe.envs.batched.step_infos`, timed on the values of one real step) and the
 env steps/s that this part alone would allow: the ceiling of any batched env that keeps
 ``EVChargingGridEnv``'s per-env ``info``.
 """
@@ -106,7 +106,10 @@ def filter_rows(scenarios, n_steps: int, repeats: int) -> list[tuple[str, float,
 
 
 def batched_steps_per_second(env, n_env_steps: int, seed: int = 0) -> float:
-    """Env steps/s of a :class:`~evsafe.envs.BatchedEVChargingGrid` (K sub-env steps per call)."""
+    """Env steps/s of a :class:`~evsafe.envs.BatchedEVChargingGrid` (K sub-env steps per call), in
+    steady state: every train day's tables are built first (``load_days``, as in any run long
+    enough to have met each day once), so the timing has the resets but not the first loads."""
+    env.load_days("train")
     k = env.num_envs
     n_calls = max(n_env_steps // k, 1)
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n_calls, k, env.action_space.shape[0]))
@@ -121,20 +124,25 @@ def batched_steps_per_second(env, n_env_steps: int, seed: int = 0) -> float:
 
 
 def info_seconds_per_step(env, repeats: int = 200) -> float:
-    """Seconds :func:`evsafe.envs.batched.infos_from_columns` takes for one step of ``env`` (the
-    columns rebuilt from one real step's ``info`` dicts: lists of floats and row views, as
-    ``step_wait`` passes them)."""
-    from evsafe.envs.batched import _INFO_KEYS, infos_from_columns
+    """Seconds one step of ``env`` spends on its ``info`` dicts: the scalar columns as python
+    numbers (``tolist``) and one :class:`evsafe.envs.batched.StepInfo` per sub-env
+    (:func:`evsafe.envs.batched.step_infos`), as ``step_wait`` builds them, on one real step's
+    values. Reading an array entry later adds that sub-env's row views (about 1 us, not timed)."""
+    from evsafe.envs.batched import _ARRAY_INFO_KEYS, _SCALAR_INFO_KEYS, step_infos
 
     env.seed(0)
     env.reset()
     _, _, _, infos = env.step(np.zeros((env.num_envs, env.action_space.shape[0])))
-    arrays = {key: np.array([info[key] for info in infos]) for key in _INFO_KEYS}
-    columns = [arrays[key].tolist() if arrays[key].ndim == 1 else list(arrays[key]) for key in _INFO_KEYS]
-    infos_from_columns(columns)
+    scalars = [np.array([info[key] for info in infos]) for key in _SCALAR_INFO_KEYS]
+    arrays = [np.array([info[key] for info in infos]) for key in _ARRAY_INFO_KEYS]
+
+    def build():
+        return step_infos([a.tolist() for a in scalars], arrays)
+
+    build()
     start = time.perf_counter()
     for _ in range(repeats):
-        infos_from_columns(columns)
+        build()
     return (time.perf_counter() - start) / repeats
 
 

@@ -130,3 +130,109 @@ def test_sub_envs_at_different_steps():
             np.testing.assert_allclose(obs[k], o, atol=1e-6)
             np.testing.assert_allclose(infos[k]["voltages"], info["voltages"], atol=1e-9)
     assert batched.t.tolist() == [40, 30, 40]
+
+
+def test_pairwise_sum_is_numpys_summation_order():
+    """The kernels' sums over chargers / stations / buses equal ``ndarray.sum`` bit for bit (the
+    reference is numpy itself), for every length up to 300 and for long runs."""
+    from evsafe.envs.batched_kernels import pairwise_sum
+
+    rng = np.random.default_rng(0)
+    for n in [*range(301), 500, 1024, 1031, 5000, 100_001]:
+        x = rng.standard_normal(n + 3) * 10.0 ** rng.uniform(-6, 6, n + 3)  # wide magnitudes: order matters
+        assert pairwise_sum(x, 2, n) == x[2:2 + n].sum(), n
+    x = rng.standard_normal(1000)
+    assert pairwise_sum(x, 0, 1000) != sum(x.tolist())  # a left-to-right sum rounds differently here
+
+
+def test_bit_identical_to_independent_envs_over_many_days():
+    """Ten sub-envs on ten different days (the day stacks grow past their first 8 slots), the
+    training formulation, across the end of the day: what the compiled charger kernel computes
+    (powers, energies, degradation, unmet demand) and every observation entry but the voltages
+    equal independent envs' to the last bit, not just to 1e-9. The station sums and the voltages
+    come from BLAS products of another shape than the single env's (``(K, n_ch) @ S^T`` against
+    ``S @ p``, ``(K, 2 n_bus) @ M^T`` against ``M @ [p; q]``), so they, the energy cost, the
+    reward and the safety cost agree to rounding (1e-12)."""
+    batched = BatchedEVChargingGrid(10, n_days=14, **TRAINING)
+    refs = [EVChargingGridEnv(batched.config, scenarios=batched.scenarios, network=batched.network)
+            for _ in range(10)]
+    assert len(batched.scenarios.train) >= 10
+    batched._options = [{"split": "train", "day": k} for k in range(10)]  # as set_options, one per sub-env
+    batched.seed(11)
+    obs = batched.reset()
+    ref_obs = [env.reset(seed=11 + k, options={"split": "train", "day": k})[0] for k, env in enumerate(refs)]
+    np.testing.assert_allclose(obs, np.stack(ref_obs), rtol=0, atol=1e-6)
+    assert len(batched._slot_of) == 10 and len(batched._stacks["buy"]) == 16
+    v_entries = np.arange(batched.observation_space.shape[0])[batched.obs_slices["voltages"]]
+    rng = np.random.default_rng(11)
+    for _ in range(100):
+        actions = rng.uniform(-1, 1, size=(10, batched.action_space.shape[0]))
+        obs, rewards, dones, infos = batched.step(actions)
+        for k, env in enumerate(refs):
+            o, r, term, _, info = env.step(actions[k])
+            for key in ("degradation_cost", "unmet_kwh", "deadline_shift_kw", "clipped_kw", "charger_kw",
+                        "ev_energy_kwh", "battery_delta_kwh"):
+                assert (np.asarray(infos[k][key]) == info[key]).all(), key
+            assert abs(rewards[k] - r) < 1e-12
+            for key in ("energy_cost", "ev_kw", "grid_import_kw", "station_cost_aud", "voltages", "cost", "vva"):
+                np.testing.assert_allclose(infos[k][key], info[key], rtol=0, atol=1e-12, err_msg=key)
+            if term:
+                assert (np.delete(infos[k]["terminal_observation"], v_entries) == np.delete(o, v_entries)).all()
+                o, _ = env.reset()
+            assert (np.delete(obs[k], v_entries) == np.delete(o, v_entries)).all()
+            np.testing.assert_allclose(obs[k][v_entries], o[v_entries], rtol=0, atol=1e-6)
+
+
+def test_step_info_is_indistinguishable_from_the_eager_dict():
+    """StepInfo adds its array entries on first use; every way of looking at it sees the dict the
+    single env builds (same keys in the same order, same values), and copies are plain dicts."""
+    import copy
+    import pickle
+
+    from evsafe.envs.batched import StepInfo
+
+    batched = BatchedEVChargingGrid(2, n_days=5, **TRAINING)
+    ref = EVChargingGridEnv(batched.config, scenarios=batched.scenarios, network=batched.network)
+    batched.seed(4)
+    batched.reset()
+    ref.reset(seed=4)
+    actions = np.random.default_rng(4).uniform(-1, 1, size=(2, batched.action_space.shape[0]))
+    info_ref = ref.step(actions[0])[4]
+    eager = {**info_ref, "TimeLimit.truncated": False}
+
+    def fresh():
+        batched.seed(4)
+        batched.reset()
+        info = batched.step(actions)[3][0]
+        assert isinstance(info, StepInfo) and info._arrays is not None  # nothing added yet
+        return info
+
+    def same(a, b):
+        assert list(a) == list(b)
+        for key in b:
+            np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
+
+    info = fresh()
+    assert info["cost"] == eager["cost"] and info._arrays is not None  # a scalar: no arrays added
+    assert "voltages" in info and len(info) == len(eager) and info._arrays is not None
+    np.testing.assert_allclose(info["voltages"], eager["voltages"], atol=1e-12)  # first array use
+    assert info._arrays is None and list(info) == list(eager)
+    for view in (lambda i: dict(i), lambda i: {**i}, lambda i: i.copy(), lambda i: dict(i.items()),
+                 lambda i: copy.copy(i), lambda i: copy.deepcopy(i), lambda i: pickle.loads(pickle.dumps(i))):
+        info = fresh()
+        plain = view(info)
+        assert type(plain) is dict
+        same(plain, eager)
+    info = fresh()
+    assert info.get("charger_kw") is not None and info.get("nope", 3) == 3
+    info = fresh()
+    info["terminal_observation"] = "x"  # a new key before the arrays: kept, after them
+    assert list(info)[-1] == "terminal_observation" and list(info)[:-1] == list(eager)
+    info = fresh()
+    info["voltages"] = "replaced"  # writing a lazy key adds the arrays first, then overwrites
+    assert info["voltages"] == "replaced" and info.pop("charger_kw") is not None and "charger_kw" not in info
+    a = fresh()
+    assert a != {"cost": a["cost"]} and not (a == {}) and a._arrays is None  # == sees every key
+    with pytest.raises(KeyError):
+        fresh()["nope"]
+    assert type(StepInfo.fromkeys(["a"])) is dict and StepInfo({"a": 1}) == {"a": 1}

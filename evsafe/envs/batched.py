@@ -2,8 +2,10 @@
 
 An SB3 :class:`~stable_baselines3.common.vec_env.VecEnv` whose K sub-environments live in one
 process as arrays with a leading batch axis: the charger physics (eqs. 1-6, the action
-mappings), trading, accounting and the safety cost are array operations over ``(K, ...)``, and
-LinDistFlow is one matrix product ``V = [P Q] M^T + v_noload`` for all K. The exact AC model
+mappings), trading, accounting, the safety cost and the observation are compiled loops over
+``(K, ...)`` (:mod:`evsafe.envs.batched_kernels`, numba) that read each sub-env's day in place
+from per-day table stacks (a reset is an index change, not a copy), and LinDistFlow is one
+matrix product ``V = [P Q] M^T + v_noload`` for all K. The exact AC model
 (``voltage_model="ac"``) runs one lightsim2grid solve per sub-environment (each keeps its own
 warm start, as K separate envs do); ``"pandapower"`` likewise.
 
@@ -31,7 +33,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
-from evsafe.envs import physics
+from evsafe.envs import batched_kernels as kernels
 from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv, choose_day
 from evsafe.grid.voltage import make_voltage_model
 
@@ -46,6 +48,166 @@ _INFO_KEYS = ("cost", "vvn", "vva", "energy_cost", "degradation_cost", "unmet_kw
               "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing", "clipped_kw", "clipped_kw_per_charger",
               "deadline_shift_kw", "trade_action_clipped", "voltages", "buy_aud_per_kwh", "sell_aud_per_kwh",
               "trade_aud_per_kwh", "step")
+#: the ``info`` keys of a batched step: ``EVChargingGridEnv.step``'s, then SB3's ``TimeLimit.truncated``
+_BATCH_INFO_KEYS = (*_INFO_KEYS, "TimeLimit.truncated")
+#: the entries that are arrays (per station, charger or bus), in ``_INFO_KEYS`` order
+_ARRAY_INFO_KEYS = ("trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw",
+                    "station_cost_aud", "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing",
+                    "clipped_kw_per_charger", "voltages")
+_ARRAY_INFO_SET = frozenset(_ARRAY_INFO_KEYS)
+#: the scalar entries, in ``_BATCH_INFO_KEYS`` order
+_SCALAR_INFO_KEYS = tuple(key for key in _BATCH_INFO_KEYS if key not in _ARRAY_INFO_SET)
+
+
+class StepInfo(dict):
+    """The ``info`` dict of one sub-env's step: a ``dict`` with exactly the keys and values of
+    ``EVChargingGridEnv.step``'s ``info`` (plus ``TimeLimit.truncated``), whose 13 array entries
+    (:data:`_ARRAY_INFO_KEYS`: per station, per charger, per bus) are row views of the step's
+    batch arrays that join the dict the first time any of them, or the dict as a whole, is used.
+
+    Reading a scalar entry (``info["cost"]``, what SB3 and the SACL buffers read every step) is a
+    plain ``dict`` lookup. Everything that sees the whole dict (iteration, ``len``, ``in``,
+    ``keys`` / ``items`` / ``values``, ``copy``, ``==``, ``repr``, ``dict(info)``, ``{**info}``,
+    pickling, every method that writes) adds the arrays first, in ``EVChargingGridEnv``'s key
+    order, so no caller can tell it from the eager dict (``tests/test_batched_env.py``). Creating
+    the 13 row views for every sub-env of every step was 100 of the 150 microseconds its ``info``
+    dicts cost a step at K = 64 (measured, ``experiments/bench_env.py --info-cost``).
+    """
+
+    __slots__ = ("_arrays", "_row")
+
+    def __init__(self, scalars=(), arrays: Sequence[np.ndarray] | None = None, row: int = 0) -> None:
+        """``scalars``: the entries to hold now (a mapping or ``(key, value)`` pairs); ``arrays``:
+        the step's batch arrays, one per key of :data:`_ARRAY_INFO_KEYS` (``None``: no lazy
+        entries); ``row``: this sub-env's row of them."""
+        dict.__init__(self, scalars)
+        self._arrays, self._row = arrays, row
+
+    @classmethod
+    def fromkeys(cls, iterable, value=None):  # a plain dict: a StepInfo always comes from a step
+        return dict.fromkeys(iterable, value)
+
+    def _fill(self) -> None:
+        arrays = self._arrays
+        if arrays is None:
+            return
+        self._arrays = None
+        row, own = self._row, dict.copy(self)
+        dict.clear(self)
+        values = dict(zip(_ARRAY_INFO_KEYS, [a[row] for a in arrays], strict=True))
+        dict.update(self, {key: values[key] if key in values else own.pop(key) for key in _BATCH_INFO_KEYS
+                           if key in values or key in own})
+        dict.update(self, own)  # entries added since (terminal_observation, ...), in their order
+
+    def __missing__(self, key):
+        if self._arrays is None:
+            raise KeyError(key)
+        self._fill()
+        return dict.__getitem__(self, key)
+
+    def get(self, key, default=None):
+        if self._arrays is not None and key in _ARRAY_INFO_SET:
+            self._fill()
+        return dict.get(self, key, default)
+
+    def __contains__(self, key) -> bool:
+        return dict.__contains__(self, key) or (self._arrays is not None and key in _ARRAY_INFO_SET)
+
+    def __len__(self) -> int:
+        return dict.__len__(self) + (len(_ARRAY_INFO_KEYS) if self._arrays is not None else 0)
+
+    def __iter__(self):
+        self._fill()
+        return dict.__iter__(self)
+
+    def __reversed__(self):
+        self._fill()
+        return dict.__reversed__(self)
+
+    def keys(self):
+        self._fill()
+        return dict.keys(self)
+
+    def values(self):
+        self._fill()
+        return dict.values(self)
+
+    def items(self):
+        self._fill()
+        return dict.items(self)
+
+    def copy(self) -> dict:
+        self._fill()
+        return dict.copy(self)
+
+    def __eq__(self, other) -> bool:
+        self._fill()
+        if isinstance(other, StepInfo):
+            other._fill()
+        return dict.__eq__(self, other)
+
+    def __ne__(self, other) -> bool:
+        return not self == other
+
+    __hash__ = None  # as dict
+
+    def __repr__(self) -> str:
+        self._fill()
+        return dict.__repr__(self)
+
+    def __setitem__(self, key, value) -> None:
+        if self._arrays is not None and key in _ARRAY_INFO_SET:
+            self._fill()
+        dict.__setitem__(self, key, value)
+
+    def __delitem__(self, key) -> None:
+        self._fill()
+        dict.__delitem__(self, key)
+
+    def pop(self, key, *default):
+        self._fill()
+        return dict.pop(self, key, *default)
+
+    def popitem(self):
+        self._fill()
+        return dict.popitem(self)
+
+    def setdefault(self, key, default=None):
+        self._fill()
+        return dict.setdefault(self, key, default)
+
+    def update(self, *args, **kwargs) -> None:
+        self._fill()
+        dict.update(self, *args, **kwargs)
+
+    def clear(self) -> None:
+        self._arrays = None
+        dict.clear(self)
+
+    def __or__(self, other):
+        return self.copy() | other
+
+    def __ror__(self, other):
+        return dict(other) | self.copy()
+
+    def __ior__(self, other):
+        self.update(other)
+        return self
+
+    def __reduce_ex__(self, protocol):  # pickles / copies as the plain dict it stands for
+        return dict, (self.copy(),)
+
+
+def step_infos(scalars: Sequence[Sequence[Any]], arrays: Sequence[np.ndarray]) -> list[StepInfo]:
+    """One :class:`StepInfo` per sub-env from a step's scalar columns (one sequence of K python
+    numbers per key of :data:`_SCALAR_INFO_KEYS`, in that order) and its batch arrays (one
+    ``(K, ...)`` array per key of :data:`_ARRAY_INFO_KEYS`)."""
+    if len(scalars) != len(_SCALAR_INFO_KEYS) or len(arrays) != len(_ARRAY_INFO_KEYS):
+        raise ValueError(f"step_infos: {len(scalars)} scalar columns and {len(arrays)} arrays for "
+                         f"{len(_SCALAR_INFO_KEYS)} scalar and {len(_ARRAY_INFO_KEYS)} array info keys")
+    # the inner zip pairs a row with the keys: equal lengths (checked above), so no strict check per row
+    return [StepInfo(zip(_SCALAR_INFO_KEYS, values, strict=False), arrays, k)
+            for k, values in enumerate(zip(*scalars, strict=True))]
 
 
 class BatchedEVChargingGrid(VecEnv):
@@ -76,10 +238,7 @@ class BatchedEVChargingGrid(VecEnv):
         self._station_of_charger_t = np.ascontiguousarray(template._station_of_charger.T)  # (n_ch, n_st)
         self._bus_of_station_t = np.ascontiguousarray(template._bus_of_station.T)  # (n_st, n_bus)
         self._v_mid, self._v_half_inv = template._v_mid, template._v_half_inv
-        self._obs_er, self._obs_v = template._obs_er, template._obs_v
         self._extended = cfg.observation == "extended"
-        if self._extended:
-            self._obs_laxity, self._obs_headroom = template._obs_laxity, template._obs_headroom
         if cfg.voltage_model == "lindistflow":
             lin = template.voltage_model
             self._m_t = np.ascontiguousarray(lin._m.T)  # (2 n_bus, n_bus)
@@ -88,36 +247,67 @@ class BatchedEVChargingGrid(VecEnv):
         else:  # one model (own warm start) per sub-environment
             extra = {"tol_pu": cfg.ac_tol_pu} if cfg.voltage_model == "ac" else {}
             self._models = [make_voltage_model(cfg.voltage_model, self.network, **extra) for _ in range(k)]
-        self._day_cache: dict[tuple[str, int], dict[str, Any]] = {}
+        self._action_col = {"charger": np.arange(self.n_chargers), "station": np.asarray(self.charger_station),
+                            "fleet": np.zeros(self.n_chargers, dtype=np.int64)}[cfg.action_granularity].astype(np.int64)
+        self._mode = kernels.ACTION_MODE_CODES[cfg.action_mode]
+        self._er_start = self.obs_slices["chargers"].start + 1
+        self._v_start = self.obs_slices["voltages"].start
+        self._ext_start = self.obs_slices["chargers_extended"].start if self._extended else 0
+        # every day met so far: its row ("slot") in the (n_days, n_steps + 1, ...) stacks
+        self._slot_of: dict[tuple[str, int], int] = {}
+        self._stacks: dict[str, np.ndarray] | None = None
         self._np_random: list[np.random.Generator | None] = [None] * k
         self.n_steps: int | None = None
         self.dt_h: float | None = None
         self.t = np.zeros(k, dtype=np.int64)
+        self.slot = np.zeros(k, dtype=np.int64)
         self.split = ["train"] * k
         self.day_index = np.full(k, -1, dtype=np.int64)
         self.day_name: list[str | None] = [None] * k
-        self._tables: dict[str, np.ndarray] | None = None
         self.energy_kwh = np.zeros((k, self.n_chargers))
         self.voltages_pu = np.full((k, self.n_bus), self.network.v0_pu)
         self._actions: np.ndarray | None = None
         super().__init__(k, template.observation_space, template.action_space)
 
     # --- days ----------------------------------------------------------------------------------
-    def _day(self, split: str, day: int) -> dict[str, Any]:
-        """The per-day tables of ``(split, day)`` (built once with the template env's loader)."""
+    def _day(self, split: str, day: int) -> int:
+        """The slot of ``(split, day)`` in the stacks (its tables built once with the template
+        env's loader and written there the first time the day is met)."""
         key = (split, day)
-        if key not in self._day_cache:
-            env = self.template
-            env._load_day(env.scenarios.days(split)[day])
-            sch = env.schedule
-            d = {name: np.asarray(getattr(sch, name)) for name in _SCHEDULE_TABLES}
-            d.update(static_obs=env._static_obs, buy=env._buy, sell=env._sell, trade=env._trade, pv=env._pv,
-                     base_p=env._base_p_t, base_q=env._base_q_t, inv_capacity=env._inv_capacity, n_steps=env.n_steps, dt_h=env.dt_h,
-                     name=env.scenario.name)
-            if self._extended:
-                d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
-            self._day_cache[key] = d
-        return self._day_cache[key]
+        if key in self._slot_of:
+            return self._slot_of[key]
+        env = self.template
+        env._load_day(env.scenarios.days(split)[day])
+        sch = env.schedule
+        d = {name: np.asarray(getattr(sch, name)) for name in _SCHEDULE_TABLES}
+        d.update(static_obs=env._static_obs, buy=env._buy, sell=env._sell, trade=env._trade, pv=env._pv,
+                 base_p=env._base_p_t, base_q=env._base_q_t, inv_capacity=env._inv_capacity)
+        if self._extended:
+            d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
+        if self._stacks is None:
+            self.n_steps, self.dt_h = env.n_steps, env.dt_h
+            self._stacks = {name: np.zeros((8, *v.shape), dtype=v.dtype) for name, v in d.items()}
+            self._names: list[str] = []
+        elif env.n_steps != self.n_steps or env.dt_h != self.dt_h:
+            raise ValueError(f"BatchedEVChargingGrid: day {env.scenario.name!r} has {env.n_steps} steps of "
+                             f"{env.dt_h} h, the batch {self.n_steps} of {self.dt_h} h (all days must match)")
+        slot = len(self._slot_of)
+        if slot == len(self._stacks["buy"]):  # full: double the stacks
+            self._stacks = {name: np.concatenate([a, np.zeros_like(a)]) for name, a in self._stacks.items()}
+        for name, value in d.items():
+            self._stacks[name][slot] = value
+        self._slot_of[key] = slot
+        self._names.append(env.scenario.name)
+        return slot
+
+    def load_days(self, split: str = "train") -> int:
+        """Build the tables of every day of ``split`` now (otherwise each day's are built the first
+        time a sub-env meets it: about 4 ms per day with 160 chargers, measured). Returns the
+        number of days loaded; transitions are the same either way."""
+        n_days = len(self.scenarios.days(split))
+        for day in range(n_days):
+            self._day(split, day)
+        return n_days
 
     def _reset_one(self, k: int, seed: int | None, options: dict[str, Any] | None) -> dict[str, Any]:
         """Reset sub-environment ``k`` exactly as ``EVChargingGridEnv.reset(seed=, options=)``."""
@@ -126,61 +316,42 @@ class BatchedEVChargingGrid(VecEnv):
         elif self._np_random[k] is None:
             self._np_random[k], _ = seeding.np_random()
         split, day = choose_day(self.scenarios, options, self._np_random[k])
-        d = self._day(split, day)
-        if self._tables is None:
-            self.n_steps, self.dt_h = d["n_steps"], d["dt_h"]
-            self._tables = {name: np.zeros((self.num_envs, *np.shape(v)), dtype=np.asarray(v).dtype)
-                            for name, v in d.items() if isinstance(v, np.ndarray)}
-        elif d["n_steps"] != self.n_steps or d["dt_h"] != self.dt_h:
-            raise ValueError(f"BatchedEVChargingGrid: day {d['name']!r} has {d['n_steps']} steps of {d['dt_h']} h, "
-                             f"the batch {self.n_steps} of {self.dt_h} h (all days must match)")
-        for name, table in self._tables.items():
-            table[k] = d[name]
-        self.split[k], self.day_index[k], self.day_name[k] = split, day, d["name"]
-        self.t[k] = 0
-        tb = self._tables
-        self.energy_kwh[k] = np.where(tb["arriving"][k, 0], tb["e_arrival_kwh"][k, 0], 0.0)
+        slot = self._day(split, day)
+        st = self._stacks
+        self.slot[k], self.t[k] = slot, 0
+        self.split[k], self.day_index[k], self.day_name[k] = split, day, self._names[slot]
+        self.energy_kwh[k] = np.where(st["arriving"][slot, 0], st["e_arrival_kwh"][slot, 0], 0.0)
         if self._models is not None:
             self._models[k].reset()
         rows = np.array([k])
-        self.voltages_pu[k] = self._voltages(-tb["pv"][rows, 0], rows)[0]
-        return {"day": d["name"], "day_index": day, "split": split, "voltages": self.voltages_pu[k].copy()}
+        self.voltages_pu[k] = self._voltages(-st["pv"][[slot], 0], rows)[0]
+        return {"day": self._names[slot], "day_index": day, "split": split, "voltages": self.voltages_pu[k].copy()}
 
     def _voltages(self, station_net_kw: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Bus voltages ``(len(rows), n_bus)`` for the stations' net power of sub-envs ``rows``."""
-        tb = self._tables
-        ix = self._index(rows)
-        p = tb["base_p"][ix] + station_net_kw @ self._bus_of_station_t
-        q = tb["base_q"][ix]
+        st, slot, t = self._stacks, self.slot[rows], self.t[rows]
         if self._models is None:
-            v = np.hstack([p, q]) @ self._m_t  # eq. (11) for every sub-env at once
+            pq = np.empty((len(rows), 2 * self.n_bus))
+            kernels.gather_base_load(slot, t, st["base_p"], st["base_q"], pq)
+            pq[:, :self.n_bus] += station_net_kw @ self._bus_of_station_t
+            v = pq @ self._m_t  # eq. (11) for every sub-env at once
             v += self._v_noload
             return v
+        p = st["base_p"][slot, t] + station_net_kw @ self._bus_of_station_t
+        q = st["base_q"][slot, t]
         return np.stack([self._models[k].voltages(p[i], q[i]) for i, k in enumerate(rows)])
 
-    def _index(self, rows: np.ndarray):
-        """Index of step ``t[k]`` of sub-envs ``rows`` into a ``(K, n_steps + 1, ...)`` table: a
-        basic slice (a view, no copy) when they are all of the batch at one step, else fancy."""
-        t = self.t[rows]
-        if len(rows) == self.num_envs and (t == t[0]).all():
-            return (slice(None), int(t[0]))
-        return (rows, t)
-
-    def _observations(self, rows: np.ndarray) -> np.ndarray:
-        tb, e = self._tables, self.energy_kwh[rows]
-        ix = self._index(rows)
-        obs = tb["static_obs"][ix].copy()
-        target = tb["e_target_kwh"][ix]
-        inv_cap = tb["inv_capacity"][ix]
-        obs[:, self._obs_er] = np.maximum(target - e, 0.0) * inv_cap
-        obs[:, self._obs_v] = (self.voltages_pu[rows] - self._v_mid) * self._v_half_inv
-        if self._extended:
-            gap = target - e
-            laxity = ((tb["steps_left"][ix] - np.maximum(gap, 0.0) * tb["inv_full_step_kwh"][ix])
-                      * (1.0 / self.n_steps))
-            obs[:, self._obs_laxity] = np.clip(laxity, -1.0, 1.0)
-            obs[:, self._obs_headroom] = np.maximum(-gap, 0.0) * inv_cap
-        return obs
+    def _observations(self, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The observations of sub-envs ``rows``, written into ``out`` (a new ``(K, obs_dim)``
+        float32 array by default; rows not in ``rows`` are left as they are)."""
+        st = self._stacks
+        if out is None:
+            out = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
+        ext = (st["steps_left"], st["inv_full_step_kwh"]) if self._extended else (st["inv_capacity"],) * 2
+        kernels.observations(rows, self.slot, self.t, self.energy_kwh, self.voltages_pu, st["static_obs"],
+                             st["e_target_kwh"], st["inv_capacity"], *ext, self._er_start, self._v_start,
+                             self._v_mid, self._v_half_inv, self._extended, self._ext_start, 1.0 / self.n_steps, out)
+        return out
 
     # --- VecEnv API ----------------------------------------------------------------------------
     def reset(self) -> np.ndarray:
@@ -194,109 +365,77 @@ class BatchedEVChargingGrid(VecEnv):
         self._actions = actions
 
     def step_wait(self):
-        if self._tables is None:
+        if self._stacks is None:
             raise RuntimeError("BatchedEVChargingGrid.step called before reset")
-        cfg, tb, rows, t, dt = self.config, self._tables, self._rows, self.t, self.dt_h
-        k_envs, n_ca, n_ta = self.num_envs, self.n_charger_actions, self.n_trade_actions
+        cfg, st, rows, slot, t, dt = self.config, self._stacks, self._rows, self.slot, self.t, self.dt_h
+        k_envs, n_ca, n_ta, n_ch, n_st = self.num_envs, self.n_charger_actions, self.n_trade_actions, self.n_chargers, self.n_stations
         a = np.asarray(self._actions, dtype=np.float64).reshape(k_envs, -1)
         if a.shape[1] != n_ca + n_ta:
             raise ValueError(f"actions must have shape ({k_envs}, {n_ca + n_ta}), got {np.shape(self._actions)}")
         a_abs_max = np.abs(a).max(axis=1)
         if not np.isfinite(a_abs_max).all():
             raise ValueError("actions contain non-finite values")
-        a_ch, a_tr = a[:, :n_ca], a[:, n_ca:]
-        if cfg.action_granularity == "station":
-            a_ch = a_ch[:, self.charger_station]
-        elif cfg.action_granularity == "fleet":
-            a_ch = np.repeat(a_ch[:, :1], self.n_chargers, axis=1)
-        ix = self._index(rows)  # views into the tables: copy what info keeps (an auto-reset rewrites rows)
-        buy, sell, trade_price = tb["buy"][ix], tb["sell"][ix], tb["trade"][ix]
-        if n_ta == 0:
-            a_tr = np.repeat(physics.greedy_trade_action(buy, sell)[:, None], self.n_stations, axis=1)
-        e = self.energy_kwh
-        g = {name: tb[name][ix] for name in _SCHEDULE_TABLES}
-        eta_ch, eta_dis = g["eta_ch"], g["eta_dis"]
-        p_req = physics.action_to_power_kw(a_ch, self._charge_kw, self._discharge_kw)
-        lower, upper = physics.feasible_power_bounds_kw(e, g["e_min_kwh"], g["e_max_kwh"], eta_ch, eta_dis,
-                                                        g["connected"], self._charge_kw, self._discharge_kw, dt)
-        p_kw, clipped_kw = physics.project_power_kw(p_req, lower, upper)
-        deadline_shift_kw = np.zeros(k_envs)
-        if cfg.action_mode != "power":
-            p_power_mode = p_kw
-            a_dl = np.clip(a_ch, -1.0, 1.0)
-            if cfg.action_mode == "deadline_g2v":
-                a_dl = 0.5 * (a_dl + 1.0)
-            p_kw, _ = physics.deadline_power_kw(a_dl, e, g["e_target_kwh"],
-                                                np.maximum(g["departure_step"] - t[:, None], 1),
-                                                lower, upper, self._charge_kw, eta_ch, eta_dis, dt)
-            deadline_shift_kw = np.abs(p_kw - p_power_mode).sum(axis=1)
-            clipped_kw = np.maximum(np.abs(a_ch) - 1.0, 0.0) * np.where(a_ch >= 0, self._charge_kw, self._discharge_kw)
-        delta_e = physics.battery_energy_change_kwh(p_kw, eta_ch, eta_dis, dt)
-        e_new = e + delta_e
-        degradation = cfg.kappa_batt * 0.5 * (np.abs(delta_e) / g["capacity_kwh"]).sum(axis=1) / cfg.cycle_life
+        buy, sell, trade_price = st["buy"][slot, t], st["sell"][slot, t], st["trade"][slot, t]
 
-        pv_kw = tb["pv"][ix].copy()
-        ev_kw = p_kw @ self._station_of_charger_t
-        net_kw = ev_kw - pv_kw
-        fraction = 0.5 * (a_tr + 1.0)
-        trade_action_clipped = np.zeros(k_envs)
-        over = a_abs_max > 1.0
-        if over.any():
-            clipped_fraction = np.minimum(np.maximum(fraction, 0.0), 1.0)
-            trade_action_clipped = np.where(over, np.abs(fraction - clipped_fraction).sum(axis=1), 0.0)
-            fraction = np.where(over[:, None], clipped_fraction, fraction)
-        offer = fraction * np.maximum(-net_kw, 0.0)
-        bid = fraction * np.maximum(net_kw, 0.0)
-        total_offer, total_bid = offer.sum(axis=1), bid.sum(axis=1)
-        matched = np.minimum(total_offer, total_bid)
-        ok = matched > 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            trade_kw = np.where(ok[:, None], bid * (matched / total_bid)[:, None] - offer * (matched / total_offer)[:, None], 0.0)
-        matched = np.where(ok, matched, 0.0)
-        import_kw, export_kw = physics.grid_exchange_kw(net_kw, trade_kw)
-        energy_cost = (import_kw * buy[:, None] - export_kw * sell[:, None]).sum(axis=1) * dt
-        departing = g["departing"].copy()
-        unmet_kwh = (np.maximum(g["e_target_kwh"] - e_new, 0.0) * departing).sum(axis=1)
+        # chargers: eqs. (1)-(6) and (12), one compiled loop over K x n_chargers
+        p_kw, clipped_kw, delta_e, e_next, ev_energy = (np.empty((k_envs, n_ch)) for _ in range(5))
+        charger_rows = np.empty((k_envs, 4))
+        kernels.charger_step(a, self._action_col, self._mode, slot, t, self.energy_kwh,
+                             st["connected"], st["e_min_kwh"], st["e_max_kwh"], st["eta_ch"], st["eta_dis"],
+                             st["e_target_kwh"], st["capacity_kwh"], st["departing"], st["departure_step"],
+                             st["arriving"], st["e_arrival_kwh"], self._charge_kw, self._discharge_kw, dt,
+                             cfg.kappa_batt * 0.5, cfg.cycle_life, p_kw, clipped_kw, delta_e, e_next, ev_energy,
+                             charger_rows)
+        degradation, unmet_kwh, clipped_total, deadline_shift_kw = charger_rows.T
         unmet_penalty = cfg.sigma * unmet_kwh
 
+        # stations: trading, grid exchange, eq. (13)
+        pv_kw = st["pv"][slot, t]
+        ev_kw = p_kw @ self._station_of_charger_t
+        net_kw, trade_kw, import_kw, export_kw, station_cost = (np.empty((k_envs, n_st)) for _ in range(5))
+        station_rows = np.empty((k_envs, 3))
+        kernels.station_step(ev_kw, pv_kw, a, n_ca, n_ta == 0, a_abs_max > 1.0, buy, sell, trade_price, dt,
+                             net_kw, trade_kw, import_kw, export_kw, station_cost, station_rows)
+        energy_cost, matched, trade_action_clipped = station_rows.T
+
+        # network: eq. (11) or exact AC; eqs. (14)-(16)
         v = self._voltages(net_kw, rows)
-        vvn = np.count_nonzero(v > cfg.v_upper, axis=1) + np.count_nonzero(v < cfg.v_lower, axis=1)
-        vva = (np.maximum(v - cfg.v_upper, 0.0) + np.maximum(cfg.v_lower - v, 0.0)).sum(axis=1)
-        cost = cfg.beta * vvn + (1.0 - cfg.beta) * vva
+        vvn = np.empty(k_envs, dtype=np.int64)
+        voltage_rows = np.empty((k_envs, 2))
+        kernels.voltage_cost(v, cfg.v_lower, cfg.v_upper, cfg.beta, vvn, voltage_rows)
+        vva, cost = voltage_rows.T
         reward = -(energy_cost + degradation + unmet_penalty)
-        station_cost = (import_kw * buy[:, None] - export_kw * sell[:, None] + trade_kw * trade_price[:, None]) * dt
-        ev_energy = e_new * g["connected"]
+        departing = st["departing"][slot, t]
 
-        # one info dict per sub-env, keys in EVChargingGridEnv.step's order; lists of python floats
-        # for its scalars and row views (list(array) iterates in C) for its arrays
-        columns = (
+        # one info dict per sub-env (StepInfo): its scalars as python numbers now, its per-station,
+        # per-charger and per-bus arrays as row views of these batch arrays on first use
+        scalars = (
             cost.tolist(), vvn.tolist(), vva.tolist(), energy_cost.tolist(), degradation.tolist(), unmet_kwh.tolist(),
-            unmet_penalty.tolist(), (matched * dt).tolist(), list(trade_kw), list(import_kw), list(export_kw),
-            list(pv_kw), list(ev_kw), list(net_kw), list(station_cost), list(p_kw), list(ev_energy), list(delta_e),
-            list(departing), clipped_kw.sum(axis=1).tolist(), list(clipped_kw), deadline_shift_kw.tolist(),
-            trade_action_clipped.tolist(), list(v), buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist(),
+            unmet_penalty.tolist(), (matched * dt).tolist(), clipped_total.tolist(), deadline_shift_kw.tolist(),
+            trade_action_clipped.tolist(), buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist(),
+            [False] * k_envs,  # TimeLimit.truncated: a day ends by termination, never by a time limit
         )
-        infos = infos_from_columns(columns)
+        arrays = (trade_kw, import_kw, export_kw, pv_kw, ev_kw, net_kw, station_cost, p_kw, ev_energy, delta_e,
+                  departing, clipped_kw, v)
+        infos = step_infos(scalars, arrays)
 
-        t_next = t + 1
-        self.t = t_next
-        ix = self._index(rows)
-        self.energy_kwh = np.where(tb["arriving"][ix], tb["e_arrival_kwh"][ix], e_new * (1.0 - departing))
-        self.voltages_pu = v.copy()  # info["voltages"] keeps v; an auto-reset rewrites rows of this
+        # advance: departures leave, the next step's arrivals plug in (e_next, from the kernel)
+        self.t = t = t + 1
+        self.energy_kwh = e_next
+        self.voltages_pu = v  # info["voltages"] keeps rows of v; a reset writes a new array (below)
         obs = self._observations(rows)
-        dones = t_next >= self.n_steps
-        for k in np.flatnonzero(dones):
-            infos[k]["TimeLimit.truncated"] = False
-            infos[k]["terminal_observation"] = obs[k].copy()
-            self.reset_infos[k] = self._reset_one(int(k), None, None)
-        if dones.any():
-            obs[dones] = self._observations(np.flatnonzero(dones))
-        for k in np.flatnonzero(~dones):
-            infos[k]["TimeLimit.truncated"] = False
+        dones = t >= self.n_steps
+        done_rows = np.flatnonzero(dones)
+        if len(done_rows):
+            self.voltages_pu = v.copy()
+            for k in done_rows:
+                infos[k]["terminal_observation"] = obs[k].copy()
+                self.reset_infos[k] = self._reset_one(int(k), None, None)
+            self._observations(done_rows, out=obs)
         return obs, reward, dones, infos
 
     def close(self) -> None:
-        self._day_cache.clear()
+        self._stacks, self._slot_of = None, {}
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         if attr_name == "render_mode":
@@ -319,13 +458,6 @@ class BatchedEVChargingGrid(VecEnv):
         if isinstance(indices, int):
             return [indices]
         return indices
-
-
-def infos_from_columns(columns: Sequence[Sequence[Any]]) -> list[dict[str, Any]]:
-    """One ``info`` dict per sub-env from the step's columns (one sequence of K values per key of
-    ``EVChargingGridEnv.step``'s ``info``, in that order). The cost of this Python-level work is
-    fixed per sub-env and step (``experiments/bench_env.py --info-cost`` measures it)."""
-    return [dict(zip(_INFO_KEYS, values, strict=True)) for values in zip(*columns, strict=True)]
 
 
 class BatchedRewardShaping(VecEnvWrapper):
