@@ -284,6 +284,10 @@ class BatchedEVChargingGrid(VecEnv):
                  base_p=env._base_p_t, base_q=env._base_q_t, inv_capacity=env._inv_capacity)
         if self._extended:
             d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
+        # the chargers with an EV at each step: a count and their indices (padded), for the kernels
+        has_ev = d["connected"] != 0
+        d["conn_count"] = has_ev.sum(axis=1).astype(np.int64)
+        d["conn_index"] = np.argsort(~has_ev, axis=1, kind="stable").astype(np.int64)
         if self._stacks is None:
             self.n_steps, self.dt_h = env.n_steps, env.dt_h
             self._stacks = {name: np.zeros((8, *v.shape), dtype=v.dtype) for name, v in d.items()}
@@ -349,7 +353,8 @@ class BatchedEVChargingGrid(VecEnv):
             out = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
         ext = (st["steps_left"], st["inv_full_step_kwh"]) if self._extended else (st["inv_capacity"],) * 2
         kernels.observations(rows, self.slot, self.t, self.energy_kwh, self.voltages_pu, st["static_obs"],
-                             st["e_target_kwh"], st["inv_capacity"], *ext, self._er_start, self._v_start,
+                             st["conn_count"], st["conn_index"], st["e_target_kwh"], st["inv_capacity"], *ext,
+                             self._er_start, self._v_start,
                              self._v_mid, self._v_half_inv, self._extended, self._ext_start, 1.0 / self.n_steps, out)
         return out
 

@@ -338,26 +338,31 @@ def voltage_cost(v, v_lower, v_upper, beta, vvn_out, row_out):
 
 
 @nb.njit(cache=True)
-def observations(rows, slot, t, e, v, static_obs, e_target, inv_capacity, steps_left, inv_full_step_kwh,
-                 er_start, v_start, v_mid, v_half_inv, extended, ext_start, inv_n_steps, obs_out):
+def observations(rows, slot, t, e, v, static_obs, conn_count, conn_index, e_target, inv_capacity, steps_left,
+                 inv_full_step_kwh, er_start, v_start, v_mid, v_half_inv, extended, ext_start, inv_n_steps, obs_out):
     """``EVChargingGridEnv._observation`` of sub-envs ``rows`` into ``obs_out[rows]`` (float32):
     the day's static entries at step ``t[k]`` with ``E^r / E^cap`` (every 3rd entry from
     ``er_start``), the scaled voltages (from ``v_start``) and, for the extended observation,
-    laxity and headroom (every 3rd entry from ``ext_start`` / ``ext_start + 1``)."""
-    n_ch, n_bus = e.shape[1], v.shape[1]
+    laxity and headroom (every 3rd entry from ``ext_start`` / ``ext_start + 1``).
+
+    Only the ``conn_count[d, s]`` chargers with an EV (``conn_index[d, s, :count]``) are
+    computed: for a charger without one, ``inv_capacity``, ``steps_left`` and
+    ``inv_full_step_kwh`` are 0 (they carry the factor ``A_{i,t} = 0``), so its three entries are
+    0, which is what the static observation holds there."""
+    n_bus = v.shape[1]
     for i in range(rows.shape[0]):
         k = rows[i]
         d, s = slot[k], t[k]
         out, e_r, v_r = obs_out[k], e[k], v[k]
-        target_r, inv_cap_r = e_target[d, s], inv_capacity[d, s]
+        target_r, inv_cap_r, index_r = e_target[d, s], inv_capacity[d, s], conn_index[d, s]
         out[:] = static_obs[d, s]
-        for c in range(n_ch):
-            gap = target_r[c] - e_r[c]
-            out[er_start + 3 * c] = max(gap, 0.0) * inv_cap_r[c]
         if extended:
             steps_left_r, inv_full_r = steps_left[d, s], inv_full_step_kwh[d, s]
-            for c in range(n_ch):
-                gap = target_r[c] - e_r[c]
+        for j in range(conn_count[d, s]):
+            c = index_r[j]
+            gap = target_r[c] - e_r[c]
+            out[er_start + 3 * c] = max(gap, 0.0) * inv_cap_r[c]
+            if extended:
                 laxity = (steps_left_r[c] - max(gap, 0.0) * inv_full_r[c]) * inv_n_steps
                 out[ext_start + 3 * c] = min(max(laxity, -1.0), 1.0)
                 out[ext_start + 3 * c + 1] = max(-gap, 0.0) * inv_cap_r[c]
