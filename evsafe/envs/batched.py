@@ -482,18 +482,17 @@ class BatchedRewardShaping(VecEnvWrapper):
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         rewards = np.asarray(rewards, dtype=np.float64).copy()
-        new_infos = []
-        for k, info in enumerate(infos):
+        for k, info in enumerate(infos):  # the step's own dicts: their new entries are added in place
             raw = float(rewards[k])
             if self.price_aud_per_kwh is not None:
                 credit = self.price_aud_per_kwh * float(np.sum(info["battery_delta_kwh"]))
-                info = dict(info, raw_reward=float(info.get("raw_reward", raw)), energy_credit_aud=credit)
+                info["raw_reward"] = float(info.get("raw_reward", raw))
+                info["energy_credit_aud"] = credit
                 rewards[k] = raw + credit
             if self.mu is not None:
-                info = dict(info, raw_reward=float(info.get("raw_reward", rewards[k])))
+                info["raw_reward"] = float(info.get("raw_reward", rewards[k]))
                 rewards[k] = float(rewards[k]) - self.mu * float(info["cost"])
-            new_infos.append(info)
-        return obs, rewards, dones, new_infos
+        return obs, rewards, dones, infos
 
 
 def make_batched_training_env(config, scenarios) -> VecEnv:
