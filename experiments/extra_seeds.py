@@ -5,13 +5,16 @@ experiments/table1.yaml, model selection on the validation days, the 15 test day
 exact AC, and again behind the safety filter) for seeds beyond the sweep's five, in a process pool:
 
     python experiments/extra_seeds.py OUT --sweep docs/results/table1_stressed --algos sacl,sac --seeds 5-9
+    python experiments/extra_seeds.py OUT --algos sacl --seeds 0-4 --cost-limit-fraction 0.1   # another SACL budget
 
 Writes ``OUT/runs/<algo>_seed<k>_beta0.5/`` and one ``OUT/row_<run>.csv`` per run (the columns
 of the sweep's ``runs.csv``; unfinished runs resume), then ``OUT/runs_all_seeds.csv``: these rows
 with the sweep's rows at the base beta (``--sweep``: a folder written by ``evsafe reproduce``).
 Prints each algorithm's mean ± sample std over all its seeds and, for every pair of algorithms,
 the difference of the means with Welch's two-sided t-test p-value (scipy): a p-value above 0.05 says
-the difference is inside the seed-to-seed spread.
+the difference is inside the seed-to-seed spread. ``--cost-limit-fraction`` trains SACL with
+another ``algos.sacl.cost_limit_fraction`` (built-in: 0.05 since 2026-12-15, 0.1 before); don't
+join such rows with a sweep run at the built-in budget. About 6 min per run on one core.
 """
 
 from __future__ import annotations
@@ -25,9 +28,9 @@ from scipy import stats
 
 from evsafe.reproduce import run_one, sweep_specs
 from evsafe.sweep import map_runs
-from evsafe.training.config import ALGOS, ExperimentConfig
+from evsafe.training.config import ALGOS, ExperimentConfig, with_overrides
 
-METRICS = ("cost_aud", "vvn", "vva_pu", "unfinished_kwh", "cost_aud_filtered", "vvn_filtered")
+METRICS = ("cost_aud", "vvn", "vva_pu", "unfinished_kwh", "cost_aud_filtered", "vvn_filtered", "final_lambda")
 
 
 def _seeds(text: str) -> list[int]:
@@ -51,7 +54,8 @@ def compare(rows: pd.DataFrame) -> str:
     lines = []
     groups = {algo: frame for algo, frame in rows.groupby("algo", sort=False)}
     for algo, frame in groups.items():
-        cells = ", ".join(f"{m} {frame[m].mean():.3f} ± {frame[m].std(ddof=1):.3f}" for m in METRICS if m in frame)
+        cells = ", ".join(f"{m} {frame[m].mean():.3f} ± {frame[m].std(ddof=1):.3f}" for m in METRICS
+                          if m in frame and frame[m].notna().any())
         lines.append(f"{algo} ({len(frame)} seeds): {cells}")
     names = list(groups)
     for i, a in enumerate(names):
@@ -70,12 +74,16 @@ def main() -> None:
     parser.add_argument("--algos", default="sacl,sac")
     parser.add_argument("--seeds", default="5-9", help="'5-9' or '5,6,7'")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--cost-limit-fraction", type=float, default=None,
+                        help="SACL's algos.sacl.cost_limit_fraction (default: the built-in one)")
     args = parser.parse_args()
     algos, seeds = args.algos.split(","), _seeds(args.seeds)
     unknown = [a for a in algos if a not in ALGOS]
     if unknown:
         raise SystemExit(f"--algos: unknown {unknown}; choose from {ALGOS}")
     base = ExperimentConfig()
+    if args.cost_limit_fraction is not None:
+        base = with_overrides(base, algo_params={"sacl": {"cost_limit_fraction": args.cost_limit_fraction}})
     specs = [s for s in sweep_specs(base, max(seeds) + 1, False, args.out, 0, evaluate_filtered=True)
              if s.algo in algos and s.seed in seeds]
     rows = pd.DataFrame(map_runs(_run, specs, workers=args.workers))
