@@ -73,6 +73,8 @@ def test_options_and_sb3_api():
     assert env.split == ["test", "test"] and env.day_index.tolist() == [0, 0]
     assert env.reset_infos[0]["split"] == "test"
     assert env.get_attr("n_stations") == [4, 4] and env.env_is_wrapped(object) == [False, False]
+    assert env.load_days("train") == len(env.scenarios.train)  # every train day's tables, once
+    assert {key for key in env._slot_of if key[0] == "train"} == {("train", d) for d in range(len(env.scenarios.train))}
     with pytest.raises(ValueError, match="actions must have shape"):
         env.step(np.zeros((2, 99)))
     with pytest.raises(ValueError, match="n_envs must be a positive integer"):

@@ -2,7 +2,7 @@
 
 The batched env's element-wise work over ``K x n_chargers`` (the action mappings, eqs. 1-6), over
 ``K x n_stations`` (trading, grid exchange, eq. 13) and over ``K x n_bus`` (eqs. 14-16, the
-observation) as three loops compiled with numba, reading the per-day tables of each sub-env in
+observation) as loops compiled with numba, reading the per-day tables of each sub-env in
 place from the ``(n_days, n_steps + 1, ...)`` stacks (``slot[k]`` is sub-env ``k``'s day,
 ``t[k]`` its step) instead of gathering them into temporaries first.
 
@@ -17,11 +17,13 @@ in five configurations (training and paper formulations with clipped actions, ``
 ``fleet`` granularity, 20 stations on ``1-MV-semiurb--0-sw``, exact AC), every observation,
 reward and ``info`` value equals the numpy-only implementation's to the last bit. Against a single
 env (``tests/test_batched_env.py``) the per-charger quantities are bit-identical and the station
-sums and voltages agree to rounding (about 1e-16; their BLAS products have other shapes);
+sums and voltages agree to rounding (the test allows 1e-12; their BLAS products have other shapes);
 ``tests/test_training_vec_env.py`` checks that training through either gives the same models.
 
 Compiled on first use and cached on disk (``cache=True``; numba's ``__pycache__`` next to this
-file, or its user-wide cache where that is not writable).
+file, or its user-wide cache where that is not writable): the first process to step a batched
+env compiles for about 6 s (measured on the 2-core machine, ``NUMBA_CACHE_DIR`` empty), later
+ones load the cache in about 0.3 s.
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ def _halves(n: int) -> int:
 
 
 # numpy's halving, unrolled: _sum_split<k> is exact for any run that <= k halvings bring to
-# <= 128 terms (each halving leaves at most n / 2 + 7), so _sum_split6 for every n <= 1,024.
+# <= 128 terms. A halving leaves at most ceil(n / 2) + 7 terms (1,024 -> 519 -> 267 -> 141 -> 78),
+# so _sum_split4 is exact for every n <= 1,024.
 @nb.njit(cache=True)
 def _sum_split1(a: np.ndarray, start: int, n: int) -> float:
     if n <= 128:
@@ -104,22 +107,6 @@ def _sum_split4(a: np.ndarray, start: int, n: int) -> float:
 
 
 @nb.njit(cache=True)
-def _sum_split5(a: np.ndarray, start: int, n: int) -> float:
-    if n <= 128:
-        return _block_sum(a, start, n)
-    h = _halves(n)
-    return _sum_split4(a, start, h) + _sum_split4(a, start + h, n - h)
-
-
-@nb.njit(cache=True)
-def _sum_split6(a: np.ndarray, start: int, n: int) -> float:
-    if n <= 128:
-        return _block_sum(a, start, n)
-    h = _halves(n)
-    return _sum_split5(a, start, h) + _sum_split5(a, start + h, n - h)
-
-
-@nb.njit(cache=True)
 def pairwise_sum(a: np.ndarray, start: int, n: int) -> float:
     """``a[start:start + n].sum()`` in numpy's order, so the result is the same to the last bit:
     numpy's ``pairwise_sum`` for a contiguous float64 run (a plain loop below 8 terms, 8
@@ -128,7 +115,7 @@ def pairwise_sum(a: np.ndarray, start: int, n: int) -> float:
     (numba's on-disk cache does not reload self-recursive functions reliably); up to 1,024
     terms by nested halvings that allocate nothing."""
     if n <= 1024:
-        return _sum_split6(a, start, n)
+        return _sum_split4(a, start, n)
     depth = 64  # each level at least halves n: enough for any int64 length
     node_start = np.empty(depth, dtype=np.int64)
     node_n = np.empty(depth, dtype=np.int64)
