@@ -124,20 +124,21 @@ def batched_steps_per_second(env, n_env_steps: int, seed: int = 0) -> float:
 
 
 def info_seconds_per_step(env, repeats: int = 200) -> float:
-    """Seconds one step of ``env`` spends on its ``info`` dicts: the scalar columns as python
-    numbers (``tolist``) and one :class:`evsafe.envs.batched.StepInfo` per sub-env
-    (:func:`evsafe.envs.batched.step_infos`), as ``step_wait`` builds them, on one real step's
-    values. Reading an array entry later adds that sub-env's row views (about 1 us, not timed)."""
-    from evsafe.envs.batched import _ARRAY_INFO_KEYS, _SCALAR_INFO_KEYS, step_infos
+    """Seconds one step of ``env`` spends making its ``info`` dicts: one
+    :class:`evsafe.envs.batched.StepInfo` per sub-env (:func:`evsafe.envs.batched.step_infos`),
+    as ``step_wait`` makes them, on one real step's values. Using an entry other than ``cost``
+    later adds that sub-env's other entries (about 3 us, not timed)."""
+    from evsafe.envs.batched import _ARRAY_INFO_KEYS, _LAZY_SCALAR_KEYS, step_infos
 
     env.seed(0)
     env.reset()
     _, _, _, infos = env.step(np.zeros((env.num_envs, env.action_space.shape[0])))
-    scalars = [np.array([info[key] for info in infos]) for key in _SCALAR_INFO_KEYS]
+    cost = np.array([info["cost"] for info in infos])
+    scalars = [np.array([info[key] for info in infos]) for key in _LAZY_SCALAR_KEYS]
     arrays = [np.array([info[key] for info in infos]) for key in _ARRAY_INFO_KEYS]
 
     def build():
-        return step_infos([a.tolist() for a in scalars], arrays)
+        return step_infos(cost, scalars, arrays)
 
     build()
     start = time.perf_counter()

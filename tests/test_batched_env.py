@@ -206,7 +206,8 @@ def test_step_info_is_indistinguishable_from_the_eager_dict():
         batched.seed(4)
         batched.reset()
         info = batched.step(actions)[3][0]
-        assert isinstance(info, StepInfo) and info._arrays is not None  # nothing added yet
+        assert isinstance(info, StepInfo) and info._batch is not None  # nothing added yet
+        assert dict.__len__(info) == 2  # cost and TimeLimit.truncated only
         return info
 
     def same(a, b):
@@ -215,10 +216,13 @@ def test_step_info_is_indistinguishable_from_the_eager_dict():
             np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
 
     info = fresh()
-    assert info["cost"] == eager["cost"] and info._arrays is not None  # a scalar: no arrays added
-    assert "voltages" in info and len(info) == len(eager) and info._arrays is not None
-    np.testing.assert_allclose(info["voltages"], eager["voltages"], atol=1e-12)  # first array use
-    assert info._arrays is None and list(info) == list(eager)
+    assert info["cost"] == eager["cost"] and info.get("TimeLimit.truncated") is False
+    assert info.get("is_success") is None and "voltages" in info and info._batch is not None  # nothing added
+    np.testing.assert_allclose(info["voltages"], eager["voltages"], atol=1e-12)  # first lazy entry used
+    assert info._batch is None and list(info) == list(eager) and len(info) == len(eager)
+    info = fresh()
+    assert info["vvn"] == eager["vvn"] and type(info["vvn"]) is type(eager["vvn"]) is int  # python numbers
+    assert type(info["step"]) is int and type(info["energy_cost"]) is float
     for view in (lambda i: dict(i), lambda i: {**i}, lambda i: i.copy(), lambda i: dict(i.items()),
                  lambda i: copy.copy(i), lambda i: copy.deepcopy(i), lambda i: pickle.loads(pickle.dumps(i))):
         info = fresh()
@@ -234,7 +238,9 @@ def test_step_info_is_indistinguishable_from_the_eager_dict():
     info["voltages"] = "replaced"  # writing a lazy key adds the arrays first, then overwrites
     assert info["voltages"] == "replaced" and info.pop("charger_kw") is not None and "charger_kw" not in info
     a = fresh()
-    assert a != {"cost": a["cost"]} and not (a == {}) and a._arrays is None  # == sees every key
+    assert a != {"cost": a["cost"]} and not (a == {}) and a._batch is None  # == sees every key
     with pytest.raises(KeyError):
         fresh()["nope"]
     assert type(StepInfo.fromkeys(["a"])) is dict and StepInfo({"a": 1}) == {"a": 1}
+    plain = StepInfo({"a": 1})  # made directly: a plain dict with nothing to add
+    assert len(plain) == 1 and list(plain) == ["a"] and "voltages" not in plain and plain.get("cost") is None

@@ -50,71 +50,77 @@ _INFO_KEYS = ("cost", "vvn", "vva", "energy_cost", "degradation_cost", "unmet_kw
               "trade_aud_per_kwh", "step")
 #: the ``info`` keys of a batched step: ``EVChargingGridEnv.step``'s, then SB3's ``TimeLimit.truncated``
 _BATCH_INFO_KEYS = (*_INFO_KEYS, "TimeLimit.truncated")
-#: the entries that are arrays (per station, charger or bus), in ``_INFO_KEYS`` order
+#: the entries every consumer reads at every step (SB3's replay buffer, the SACL cost buffers):
+#: held by each sub-env's ``StepInfo`` from the start
+_EAGER_INFO_KEYS = ("cost", "TimeLimit.truncated")
+#: the other scalar entries, in ``_BATCH_INFO_KEYS`` order: python numbers from ``(K,)`` arrays on first use
+_LAZY_SCALAR_KEYS = tuple(key for key in _INFO_KEYS if key not in _EAGER_INFO_KEYS and key not in {
+    "trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw", "station_cost_aud",
+    "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing", "clipped_kw_per_charger", "voltages"})
+#: the array entries (per station, charger or bus), in ``_INFO_KEYS`` order: row views of ``(K, ...)`` arrays on first use
 _ARRAY_INFO_KEYS = ("trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw",
                     "station_cost_aud", "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing",
                     "clipped_kw_per_charger", "voltages")
-_ARRAY_INFO_SET = frozenset(_ARRAY_INFO_KEYS)
-#: the scalar entries, in ``_BATCH_INFO_KEYS`` order
-_SCALAR_INFO_KEYS = tuple(key for key in _BATCH_INFO_KEYS if key not in _ARRAY_INFO_SET)
+_LAZY_SET = frozenset(_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS)
 
 
 class StepInfo(dict):
     """The ``info`` dict of one sub-env's step: a ``dict`` with exactly the keys and values of
-    ``EVChargingGridEnv.step``'s ``info`` (plus ``TimeLimit.truncated``), whose 13 array entries
-    (:data:`_ARRAY_INFO_KEYS`: per station, per charger, per bus) are row views of the step's
-    batch arrays that join the dict the first time any of them, or the dict as a whole, is used.
+    ``EVChargingGridEnv.step``'s ``info`` (plus ``TimeLimit.truncated``), of which only
+    ``cost`` and ``TimeLimit.truncated`` (what SB3 and the SACL buffers read every step) are
+    stored from the start. The other entries, 13 scalars as python numbers and 13 arrays
+    (per station, per charger, per bus) as row views, come from the step's batch arrays and join
+    the dict the first time any of them, or the dict as a whole, is used.
 
-    Reading a scalar entry (``info["cost"]``, what SB3 and the SACL buffers read every step) is a
-    plain ``dict`` lookup. Everything that sees the whole dict (iteration, ``len``, ``in``,
-    ``keys`` / ``items`` / ``values``, ``copy``, ``==``, ``repr``, ``dict(info)``, ``{**info}``,
-    pickling, every method that writes) adds the arrays first, in ``EVChargingGridEnv``'s key
-    order, so no caller can tell it from the eager dict (``tests/test_batched_env.py``). Creating
-    the 13 row views for every sub-env of every step was 100 of the 150 microseconds its ``info``
-    dicts cost a step at K = 64 (measured, ``experiments/bench_env.py --info-cost``).
+    Everything that sees the whole dict (iteration, ``len``, ``in``, ``keys`` / ``items`` /
+    ``values``, ``copy``, ``==``, ``repr``, ``dict(info)``, ``{**info}``, pickling, every method
+    that writes) adds them first, in ``EVChargingGridEnv``'s key order, so no caller can tell it
+    from the eager dict (``tests/test_batched_env.py``). Built eagerly, the 64 dicts of a K = 64
+    step cost about 150 us, most of the batched step on the paper layout (measured,
+    ``experiments/bench_env.py --info-cost``). A ``StepInfo`` made directly (``StepInfo(...)``)
+    is a plain dict with nothing to add.
     """
 
-    __slots__ = ("_arrays", "_row")
-
-    def __init__(self, scalars=(), arrays: Sequence[np.ndarray] | None = None, row: int = 0) -> None:
-        """``scalars``: the entries to hold now (a mapping or ``(key, value)`` pairs); ``arrays``:
-        the step's batch arrays, one per key of :data:`_ARRAY_INFO_KEYS` (``None``: no lazy
-        entries); ``row``: this sub-env's row of them."""
-        dict.__init__(self, scalars)
-        self._arrays, self._row = arrays, row
+    __slots__ = ("_batch", "_row")
 
     @classmethod
-    def fromkeys(cls, iterable, value=None):  # a plain dict: a StepInfo always comes from a step
+    def fromkeys(cls, iterable, value=None):  # a plain dict: a StepInfo's entries come from a step
         return dict.fromkeys(iterable, value)
 
+    def _pending(self) -> bool:
+        return getattr(self, "_batch", None) is not None
+
     def _fill(self) -> None:
-        arrays = self._arrays
-        if arrays is None:
+        batch = getattr(self, "_batch", None)
+        if batch is None:
             return
-        self._arrays = None
+        self._batch = None
+        scalars, arrays = batch
         row, own = self._row, dict.copy(self)
+        values = dict(zip(_LAZY_SCALAR_KEYS, [a.item(row) for a in scalars], strict=True))
+        values.update(zip(_ARRAY_INFO_KEYS, [a[row] for a in arrays], strict=True))
+        values.update(own)  # what the dict holds wins (entries written since, cost, ...)
         dict.clear(self)
-        values = dict(zip(_ARRAY_INFO_KEYS, [a[row] for a in arrays], strict=True))
-        dict.update(self, {key: values[key] if key in values else own.pop(key) for key in _BATCH_INFO_KEYS
-                           if key in values or key in own})
-        dict.update(self, own)  # entries added since (terminal_observation, ...), in their order
+        dict.update(self, {key: values.pop(key) for key in _BATCH_INFO_KEYS if key in values})
+        dict.update(self, values)  # entries added since (terminal_observation, ...), in their order
 
     def __missing__(self, key):
-        if self._arrays is None:
+        if not self._pending():
             raise KeyError(key)
         self._fill()
         return dict.__getitem__(self, key)
 
     def get(self, key, default=None):
-        if self._arrays is not None and key in _ARRAY_INFO_SET:
+        if key in _LAZY_SET:
             self._fill()
         return dict.get(self, key, default)
 
     def __contains__(self, key) -> bool:
-        return dict.__contains__(self, key) or (self._arrays is not None and key in _ARRAY_INFO_SET)
+        return dict.__contains__(self, key) or (key in _LAZY_SET and self._pending())
 
     def __len__(self) -> int:
-        return dict.__len__(self) + (len(_ARRAY_INFO_KEYS) if self._arrays is not None else 0)
+        self._fill()
+        return dict.__len__(self)
 
     def __iter__(self):
         self._fill()
@@ -156,7 +162,7 @@ class StepInfo(dict):
         return dict.__repr__(self)
 
     def __setitem__(self, key, value) -> None:
-        if self._arrays is not None and key in _ARRAY_INFO_SET:
+        if key in _LAZY_SET:
             self._fill()
         dict.__setitem__(self, key, value)
 
@@ -181,7 +187,7 @@ class StepInfo(dict):
         dict.update(self, *args, **kwargs)
 
     def clear(self) -> None:
-        self._arrays = None
+        self._batch = None
         dict.clear(self)
 
     def __or__(self, other):
@@ -198,16 +204,20 @@ class StepInfo(dict):
         return dict, (self.copy(),)
 
 
-def step_infos(scalars: Sequence[Sequence[Any]], arrays: Sequence[np.ndarray]) -> list[StepInfo]:
-    """One :class:`StepInfo` per sub-env from a step's scalar columns (one sequence of K python
-    numbers per key of :data:`_SCALAR_INFO_KEYS`, in that order) and its batch arrays (one
-    ``(K, ...)`` array per key of :data:`_ARRAY_INFO_KEYS`)."""
-    if len(scalars) != len(_SCALAR_INFO_KEYS) or len(arrays) != len(_ARRAY_INFO_KEYS):
-        raise ValueError(f"step_infos: {len(scalars)} scalar columns and {len(arrays)} arrays for "
-                         f"{len(_SCALAR_INFO_KEYS)} scalar and {len(_ARRAY_INFO_KEYS)} array info keys")
-    # the inner zip pairs a row with the keys: equal lengths (checked above), so no strict check per row
-    return [StepInfo(zip(_SCALAR_INFO_KEYS, values, strict=False), arrays, k)
-            for k, values in enumerate(zip(*scalars, strict=True))]
+def step_infos(cost: np.ndarray, scalars: Sequence[np.ndarray], arrays: Sequence[np.ndarray]) -> list[StepInfo]:
+    """One :class:`StepInfo` per sub-env of a step: ``cost`` ``(K,)``, the step's other scalar
+    entries (one ``(K,)`` array per key of :data:`_LAZY_SCALAR_KEYS`, in that order) and its
+    arrays (one ``(K, ...)`` array per key of :data:`_ARRAY_INFO_KEYS`)."""
+    if len(scalars) != len(_LAZY_SCALAR_KEYS) or len(arrays) != len(_ARRAY_INFO_KEYS):
+        raise ValueError(f"step_infos: {len(scalars)} scalar and {len(arrays)} array columns for "
+                         f"{len(_LAZY_SCALAR_KEYS)} scalar and {len(_ARRAY_INFO_KEYS)} array info keys")
+    batch = (scalars, arrays)
+    infos = []
+    for k, c in enumerate(cost.tolist()):
+        info = StepInfo((("cost", c), ("TimeLimit.truncated", False)))  # a day ends by termination only
+        info._batch, info._row = batch, k
+        infos.append(info)
+    return infos
 
 
 class BatchedEVChargingGrid(VecEnv):
@@ -412,17 +422,13 @@ class BatchedEVChargingGrid(VecEnv):
         reward = -(energy_cost + degradation + unmet_penalty)
         departing = st["departing"][slot, t]
 
-        # one info dict per sub-env (StepInfo): its scalars as python numbers now, its per-station,
-        # per-charger and per-bus arrays as row views of these batch arrays on first use
-        scalars = (
-            cost.tolist(), vvn.tolist(), vva.tolist(), energy_cost.tolist(), degradation.tolist(), unmet_kwh.tolist(),
-            unmet_penalty.tolist(), (matched * dt).tolist(), clipped_total.tolist(), deadline_shift_kw.tolist(),
-            trade_action_clipped.tolist(), buy.tolist(), sell.tolist(), trade_price.tolist(), t.tolist(),
-            [False] * k_envs,  # TimeLimit.truncated: a day ends by termination, never by a time limit
-        )
+        # one info dict per sub-env (StepInfo): cost now, the other entries from these batch
+        # arrays when first used (python numbers for the scalars, row views for the arrays)
+        scalars = (vvn, vva, energy_cost, degradation, unmet_kwh, unmet_penalty, matched * dt, clipped_total,
+                   deadline_shift_kw, trade_action_clipped, buy, sell, trade_price, t.copy())
         arrays = (trade_kw, import_kw, export_kw, pv_kw, ev_kw, net_kw, station_cost, p_kw, ev_energy, delta_e,
                   departing, clipped_kw, v)
-        infos = step_infos(scalars, arrays)
+        infos = step_infos(cost, scalars, arrays)
 
         # advance: departures leave, the next step's arrivals plug in (e_next, from the kernel)
         self.t = t = t + 1
