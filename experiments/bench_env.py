@@ -6,8 +6,8 @@ timed), ``reset`` included whenever a day ends. Every model runs in the same pro
 speed-up is relative to the ``"pandapower"`` model measured in this run.
 
     python experiments/bench_env.py [--steps 20000] [--pandapower-steps 300] [--repeats 3] [--filter-steps 5000]
-    python experiments/bench_env.py --batched-only [--batch-sizes 1 16 64] [--networks case33bw 1-MV-semiurb--0-sw]
-                                    [--batched-steps 20000] [--voltage-models lindistflow] [--info-cost]
+    python experiments/bench_env.py --batched-only [--batch-sizes 1 16 64 256] [--networks case33bw 1-MV-semiurb--0-sw]
+                                    [--batched-steps 20000] [--voltage-models lindistflow ac] [--info-cost]
 
 Prints a markdown table. The best of ``--repeats`` timings is reported (least disturbed by
 other load on the machine). A second table times the env behind the voltage safety filter
@@ -178,9 +178,9 @@ def main() -> None:
                                                                          "(0 skips that table)")
     parser.add_argument("--batched-steps", type=int, default=20_000,
                         help="env steps per timing of BatchedEVChargingGrid (0 skips that table)")
-    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 16, 64])
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 16, 64, 256])
     parser.add_argument("--networks", nargs="+", default=["case33bw", "1-MV-semiurb--0-sw"])
-    parser.add_argument("--voltage-models", nargs="+", default=["lindistflow"])
+    parser.add_argument("--voltage-models", nargs="+", default=["lindistflow", "ac"])
     parser.add_argument("--batched-only", action="store_true", help="only the BatchedEVChargingGrid table")
     parser.add_argument("--preset", default="stressed", help="scenario preset of the batched table (stations)")
     parser.add_argument("--info-cost", action="store_true",
