@@ -143,6 +143,8 @@ def test_pairwise_sum_is_numpys_summation_order():
     for n in [*range(301), 500, 1024, 1031, 5000, 100_001]:
         x = rng.standard_normal(n + 3) * 10.0 ** rng.uniform(-6, 6, n + 3)  # wide magnitudes: order matters
         assert pairwise_sum(x, 2, n) == x[2:2 + n].sum(), n
+    for n in (0, 1, 3, 8, 130):  # all -0.0: numpy's sum is +0.0 (it adds the run to +0.0)
+        assert not np.signbit(pairwise_sum(np.full(n, -0.0), 0, n))
     x = rng.standard_normal(1000)
     assert pairwise_sum(x, 0, 1000) != sum(x.tolist())  # a left-to-right sum rounds differently here
 
@@ -166,6 +168,10 @@ def test_bit_identical_to_independent_envs_over_many_days():
     np.testing.assert_allclose(obs, np.stack(ref_obs), rtol=0, atol=1e-6)
     assert len(batched._slot_of) == 10 and len(batched._stacks["buy"]) == 16
     v_entries = np.arange(batched.observation_space.shape[0])[batched.obs_slices["voltages"]]
+
+    def bits(x):
+        return np.ascontiguousarray(x).tobytes()
+
     rng = np.random.default_rng(11)
     for _ in range(100):
         actions = rng.uniform(-1, 1, size=(10, batched.action_space.shape[0]))
@@ -173,15 +179,15 @@ def test_bit_identical_to_independent_envs_over_many_days():
         for k, env in enumerate(refs):
             o, r, term, _, info = env.step(actions[k])
             for key in ("degradation_cost", "unmet_kwh", "deadline_shift_kw", "clipped_kw", "charger_kw",
-                        "ev_energy_kwh", "battery_delta_kwh"):
-                assert (np.asarray(infos[k][key]) == info[key]).all(), key
+                        "ev_energy_kwh", "battery_delta_kwh", "clipped_kw_per_charger"):
+                assert bits(infos[k][key]) == bits(info[key]), key  # signs of zeros included
             assert abs(rewards[k] - r) < 1e-12
             for key in ("energy_cost", "ev_kw", "grid_import_kw", "station_cost_aud", "voltages", "cost", "vva"):
                 np.testing.assert_allclose(infos[k][key], info[key], rtol=0, atol=1e-12, err_msg=key)
             if term:
-                assert (np.delete(infos[k]["terminal_observation"], v_entries) == np.delete(o, v_entries)).all()
+                assert bits(np.delete(infos[k]["terminal_observation"], v_entries)) == bits(np.delete(o, v_entries))
                 o, _ = env.reset()
-            assert (np.delete(obs[k], v_entries) == np.delete(o, v_entries)).all()
+            assert bits(np.delete(obs[k], v_entries)) == bits(np.delete(o, v_entries))
             np.testing.assert_allclose(obs[k][v_entries], o[v_entries], rtol=0, atol=1e-6)
 
 
@@ -244,3 +250,42 @@ def test_step_info_is_indistinguishable_from_the_eager_dict():
     assert type(StepInfo.fromkeys(["a"])) is dict and StepInfo({"a": 1}) == {"a": 1}
     plain = StepInfo({"a": 1})  # made directly: a plain dict with nothing to add
     assert len(plain) == 1 and list(plain) == ["a"] and "voltages" not in plain and plain.get("cost") is None
+
+
+def test_power_mode_zero_actions_keep_numpys_signed_zeros():
+    """The paper's mapping with all-zero actions: np.maximum / np.minimum return their second
+    argument on a tie, so connected chargers draw +0.0 kW in the single env; the kernels' min /
+    max must do the same (Python's would give -0.0)."""
+    batched = BatchedEVChargingGrid(1, n_days=5, **PAPER)
+    ref = EVChargingGridEnv(batched.config, scenarios=batched.scenarios, network=batched.network)
+    batched.seed(2)
+    batched.reset()
+    ref.reset(seed=2)
+    for _ in range(60):
+        info = batched.step(np.zeros((1, batched.action_space.shape[0])))[3][0]
+        info_ref = ref.step(np.zeros(batched.action_space.shape[0]))[4]
+        for key in ("charger_kw", "battery_delta_kwh", "ev_energy_kwh", "clipped_kw_per_charger"):
+            assert np.signbit(info[key]).tolist() == np.signbit(info_ref[key]).tolist(), key
+
+
+def test_reset_does_not_change_the_infos_already_returned():
+    """A manual reset() after a step writes the new day's voltages into a copy: the infos the
+    step returned (filled or not) keep that step's voltages."""
+    batched = BatchedEVChargingGrid(2, n_days=5, **TRAINING)
+    batched.seed(0)
+    batched.reset()
+    infos = batched.step(np.full((2, batched.action_space.shape[0]), 0.5))[3]
+    kept = infos[0]["voltages"].copy()  # fills infos[0]; infos[1] stays lazy
+    lazy = infos[1]
+    expected = batched.voltages_pu[1].copy()
+    batched.reset()
+    np.testing.assert_array_equal(infos[0]["voltages"], kept)
+    np.testing.assert_array_equal(lazy["voltages"], expected)
+
+
+def test_station_spec_refuses_a_charger_that_cannot_charge():
+    from evsafe.grid.stations import StationSpec
+
+    with pytest.raises(ValueError, match="charge_kw must be > 0"):
+        StationSpec(bus=8, charge_kw=0.0)
+    StationSpec(bus=8, discharge_kw=0.0)  # no V2G is fine

@@ -37,7 +37,7 @@ from evsafe.envs import batched_kernels as kernels
 from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv, choose_day
 from evsafe.grid.voltage import make_voltage_model
 
-# per-(step, charger) schedule tables gathered each step
+# per-(step, charger) schedule tables, read in place by the kernels
 _SCHEDULE_TABLES = ("connected", "arriving", "departing", "e_arrival_kwh", "e_target_kwh", "capacity_kwh",
                     "e_min_kwh", "e_max_kwh", "eta_ch", "eta_dis", "departure_step")
 
@@ -62,23 +62,30 @@ _ARRAY_INFO_KEYS = ("trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev
                     "station_cost_aud", "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing",
                     "clipped_kw_per_charger", "voltages")
 _LAZY_SET = frozenset(_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS)
+#: ``(key, position in _LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS, or -1 for an eager key)`` in ``_BATCH_INFO_KEYS`` order
+_FILL_ORDER = tuple((key, (_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS).index(key) if key in _LAZY_SET else -1)
+                    for key in _BATCH_INFO_KEYS)
 
 
 class StepInfo(dict):
     """The ``info`` dict of one sub-env's step: a ``dict`` with exactly the keys and values of
     ``EVChargingGridEnv.step``'s ``info`` (plus ``TimeLimit.truncated``), of which only
     ``cost`` and ``TimeLimit.truncated`` (what SB3 and the SACL buffers read every step) are
-    stored from the start. The other entries, 13 scalars as python numbers and 13 arrays
+    stored from the start. The other entries, 14 scalars as python numbers and 13 arrays
     (per station, per charger, per bus) as row views, come from the step's batch arrays and join
     the dict the first time any of them, or the dict as a whole, is used.
 
-    Everything that sees the whole dict (iteration, ``len``, ``in``, ``keys`` / ``items`` /
-    ``values``, ``copy``, ``==``, ``repr``, ``dict(info)``, ``{**info}``, pickling, every method
-    that writes) adds them first, in ``EVChargingGridEnv``'s key order, so no caller can tell it
-    from the eager dict (``tests/test_batched_env.py``). Built eagerly, the 64 dicts of a K = 64
-    step cost about 150 us, most of the batched step on the paper layout (measured,
-    ``experiments/bench_env.py --info-cost``). A ``StepInfo`` made directly (``StepInfo(...)``)
-    is a plain dict with nothing to add.
+    Everything Python code does with a mapping (item access, iteration, ``len``, ``in``, ``get``,
+    ``keys`` / ``items`` / ``values``, ``copy``, ``==``, ``repr``, ``dict(info)``, ``{**info}``,
+    ``f(**info)``, ``json``, pickling and copying, every method that writes) sees the whole
+    dict, in ``EVChargingGridEnv``'s key order (``tests/test_batched_env.py``). Code that reads a
+    dict's storage without its methods does not: ``dict.get(info, key)``, equality from an
+    ``OrderedDict`` or ``defaultdict`` side, C extensions that iterate the raw dict (orjson,
+    msgpack) see the two stored entries until something has made the dict add the rest; call
+    ``info.copy()`` first there. Until then an info also keeps its step's batch arrays alive
+    (all K rows). Built eagerly, the 64 dicts of a K = 64 step cost about 150 us, most of the
+    batched step on the paper layout (measured, ``experiments/bench_env.py --info-cost``). A
+    ``StepInfo`` made directly (``StepInfo(...)``) is a plain dict with nothing to add.
     """
 
     __slots__ = ("_batch", "_row")
@@ -97,12 +104,12 @@ class StepInfo(dict):
         self._batch = None
         scalars, arrays = batch
         row, own = self._row, dict.copy(self)
-        values = dict(zip(_LAZY_SCALAR_KEYS, [a.item(row) for a in scalars], strict=True))
-        values.update(zip(_ARRAY_INFO_KEYS, [a[row] for a in arrays], strict=True))
-        values.update(own)  # what the dict holds wins (entries written since, cost, ...)
+        values = [a.item(row) for a in scalars] + [a[row] for a in arrays]  # _LAZY_KEYS order
         dict.clear(self)
-        dict.update(self, {key: values.pop(key) for key in _BATCH_INFO_KEYS if key in values})
-        dict.update(self, values)  # entries added since (terminal_observation, ...), in their order
+        # _BATCH_INFO_KEYS order; what the dict held wins (cost, entries written since, ...)
+        dict.update(self, [(key, own.pop(key)) if key in own else (key, values[i]) for key, i in _FILL_ORDER
+                           if i >= 0 or key in own])
+        dict.update(self, own)  # entries added since (terminal_observation, ...), in their order
 
     def __missing__(self, key):
         if not self._pending():
@@ -263,7 +270,7 @@ class BatchedEVChargingGrid(VecEnv):
         self._er_start = self.obs_slices["chargers"].start + 1
         self._v_start = self.obs_slices["voltages"].start
         self._ext_start = self.obs_slices["chargers_extended"].start if self._extended else 0
-        # every day met so far: its row ("slot") in the (n_days, n_steps + 1, ...) stacks
+        # every day met so far: its row ("slot") in the (n_days, n_steps [+ 1], ...) stacks
         self._slot_of: dict[tuple[str, int], int] = {}
         self._stacks: dict[str, np.ndarray] | None = None
         self._np_random: list[np.random.Generator | None] = [None] * k
@@ -276,6 +283,10 @@ class BatchedEVChargingGrid(VecEnv):
         self.day_name: list[str | None] = [None] * k
         self.energy_kwh = np.zeros((k, self.n_chargers))
         self.voltages_pu = np.full((k, self.n_bus), self.network.v0_pu)
+        self._voltages_shared = False
+        #: the last step's battery energy change per charger, kWh, ``(K, n_chargers)`` (the
+        #: ``battery_delta_kwh`` of its infos, for :class:`BatchedRewardShaping`)
+        self.last_battery_delta_kwh: np.ndarray | None = None
         self._actions: np.ndarray | None = None
         super().__init__(k, template.observation_space, template.action_space)
 
@@ -294,10 +305,6 @@ class BatchedEVChargingGrid(VecEnv):
                  base_p=env._base_p_t, base_q=env._base_q_t, inv_capacity=env._inv_capacity)
         if self._extended:
             d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
-        # the chargers with an EV at each step: a count and their indices (padded), for the kernels
-        has_ev = d["connected"] != 0
-        d["conn_count"] = has_ev.sum(axis=1).astype(np.int64)
-        d["conn_index"] = np.argsort(~has_ev, axis=1, kind="stable").astype(np.int64)
         if self._stacks is None:
             self.n_steps, self.dt_h = env.n_steps, env.dt_h
             self._stacks = {name: np.zeros((8, *v.shape), dtype=v.dtype) for name, v in d.items()}
@@ -332,6 +339,8 @@ class BatchedEVChargingGrid(VecEnv):
         split, day = choose_day(self.scenarios, options, self._np_random[k])
         slot = self._day(split, day)
         st = self._stacks
+        if self._voltages_shared:  # the last step's infos hold rows of voltages_pu: write a copy
+            self.voltages_pu, self._voltages_shared = self.voltages_pu.copy(), False
         self.slot[k], self.t[k] = slot, 0
         self.split[k], self.day_index[k], self.day_name[k] = split, day, self._names[slot]
         self.energy_kwh[k] = np.where(st["arriving"][slot, 0], st["e_arrival_kwh"][slot, 0], 0.0)
@@ -363,8 +372,7 @@ class BatchedEVChargingGrid(VecEnv):
             out = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
         ext = (st["steps_left"], st["inv_full_step_kwh"]) if self._extended else (st["inv_capacity"],) * 2
         kernels.observations(rows, self.slot, self.t, self.energy_kwh, self.voltages_pu, st["static_obs"],
-                             st["conn_count"], st["conn_index"], st["e_target_kwh"], st["inv_capacity"], *ext,
-                             self._er_start, self._v_start,
+                             st["e_target_kwh"], st["inv_capacity"], *ext, self._er_start, self._v_start,
                              self._v_mid, self._v_half_inv, self._extended, self._ext_start, 1.0 / self.n_steps, out)
         return out
 
@@ -381,7 +389,7 @@ class BatchedEVChargingGrid(VecEnv):
 
     def step_wait(self):
         if self._stacks is None:
-            raise RuntimeError("BatchedEVChargingGrid.step called before reset")
+            raise RuntimeError("BatchedEVChargingGrid.step called before reset (or after close)")
         cfg, st, rows, slot, t, dt = self.config, self._stacks, self._rows, self.slot, self.t, self.dt_h
         k_envs, n_ca, n_ta, n_ch, n_st = self.num_envs, self.n_charger_actions, self.n_trade_actions, self.n_chargers, self.n_stations
         a = np.asarray(self._actions, dtype=np.float64).reshape(k_envs, -1)
@@ -433,12 +441,13 @@ class BatchedEVChargingGrid(VecEnv):
         # advance: departures leave, the next step's arrivals plug in (e_next, from the kernel)
         self.t = t = t + 1
         self.energy_kwh = e_next
-        self.voltages_pu = v  # info["voltages"] keeps rows of v; a reset writes a new array (below)
+        self.voltages_pu = v  # shared with info["voltages"]: _reset_one copies before it writes a row
+        self._voltages_shared = True
+        self.last_battery_delta_kwh = delta_e
         obs = self._observations(rows)
         dones = t >= self.n_steps
         done_rows = np.flatnonzero(dones)
         if len(done_rows):
-            self.voltages_pu = v.copy()
             for k in done_rows:
                 infos[k]["terminal_observation"] = obs[k].copy()
                 self.reset_infos[k] = self._reset_one(int(k), None, None)
@@ -488,10 +497,15 @@ class BatchedRewardShaping(VecEnvWrapper):
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         rewards = np.asarray(rewards, dtype=np.float64).copy()
+        # sum(battery_delta_kwh) per sub-env from the batch array (the same pairwise sums as each
+        # info's row, without making every StepInfo add its entries)
+        delta = getattr(self.venv.unwrapped, "last_battery_delta_kwh", None)
+        delta_sums = None if delta is None or self.price_aud_per_kwh is None else delta.sum(axis=1).tolist()
         for k, info in enumerate(infos):  # the step's own dicts: their new entries are added in place
             raw = float(rewards[k])
             if self.price_aud_per_kwh is not None:
-                credit = self.price_aud_per_kwh * float(np.sum(info["battery_delta_kwh"]))
+                battery_kwh = delta_sums[k] if delta_sums is not None else float(np.sum(info["battery_delta_kwh"]))
+                credit = self.price_aud_per_kwh * battery_kwh
                 info["raw_reward"] = float(info.get("raw_reward", raw))
                 info["energy_credit_aud"] = credit
                 rewards[k] = raw + credit

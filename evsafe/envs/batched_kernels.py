@@ -3,14 +3,17 @@
 The batched env's element-wise work over ``K x n_chargers`` (the action mappings, eqs. 1-6), over
 ``K x n_stations`` (trading, grid exchange, eq. 13) and over ``K x n_bus`` (eqs. 14-16, the
 observation) as loops compiled with numba, reading the per-day tables of each sub-env in
-place from the ``(n_days, n_steps + 1, ...)`` stacks (``slot[k]`` is sub-env ``k``'s day,
+place from the per-day stacks (``(n_days, n_steps + 1, n_ch)`` for the schedule and the
+observation, ``(n_days, n_steps, ...)`` for prices, PV and base load; ``slot[k]`` is sub-env ``k``'s day,
 ``t[k]`` its step) instead of gathering them into temporaries first.
 
 **The same floating-point operations as numpy.** Every kernel performs the operations of the
 numpy code of :class:`~evsafe.envs.EVChargingGridEnv` (``evsafe.envs.physics``) in the same order,
-and every sum over chargers, stations or buses is :func:`pairwise_sum`, numpy's own summation
-order for ``ndarray.sum`` (8 interleaved accumulators, halving above 128 terms); numba compiles
-without ``fastmath``, so nothing is re-associated or fused. The products that go through BLAS
+every ``np.maximum`` / ``np.minimum`` / ``np.clip`` is :func:`_maximum` / :func:`_minimum`
+(numpy's NaN and tie rules, so even the signs of zeros are numpy's), and every sum over chargers,
+stations or buses is :func:`pairwise_sum`, numpy's own summation order for ``ndarray.sum`` (8
+interleaved accumulators, halving above 128 terms); numba compiles without ``fastmath``, so
+nothing is re-associated or fused. The products that go through BLAS
 (stations <- chargers, buses <- stations, LinDistFlow's ``M [p; q]``) stay numpy matrix products,
 as in the numpy-only batched env these kernels replaced. Measured: over 200 steps of 5 sub-envs
 in five configurations (training and paper formulations with clipped actions, ``deadline`` with
@@ -33,6 +36,19 @@ import numpy as np
 
 #: action modes as kernel codes (``EVChargingGridConfig.action_mode``)
 ACTION_MODE_CODES = {"power": 0, "deadline": 1, "deadline_g2v": 2}
+
+
+@nb.njit(cache=True, inline="always")
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` exactly: NaN from either side, and ``b`` on a tie (so the sign of a
+    zero is numpy's: ``np.maximum(-0.0, 0.0)`` is ``+0.0``; Python's ``max`` would give ``-0.0``)."""
+    return a if (a > b or a != a) else b
+
+
+@nb.njit(cache=True, inline="always")
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum(a, b)`` exactly (see :func:`_maximum`)."""
+    return a if (a < b or a != a) else b
 
 
 @nb.njit(cache=True)
@@ -111,11 +127,11 @@ def pairwise_sum(a: np.ndarray, start: int, n: int) -> float:
     """``a[start:start + n].sum()`` in numpy's order, so the result is the same to the last bit:
     numpy's ``pairwise_sum`` for a contiguous float64 run (a plain loop below 8 terms, 8
     interleaved accumulators up to 128, else ``sum(first half) + sum(second half)`` with the
-    split at a multiple of 8). The halving is walked with an explicit stack, not recursion
+    split at a multiple of 8, the result added to the identity ``+0.0``). The halving is walked with an explicit stack, not recursion
     (numba's on-disk cache does not reload self-recursive functions reliably); up to 1,024
     terms by nested halvings that allocate nothing."""
     if n <= 1024:
-        return _sum_split4(a, start, n)
+        return 0.0 + _sum_split4(a, start, n)  # numpy adds the run to its identity, +0.0
     depth = 64  # each level at least halves n: enough for any int64 length
     node_start = np.empty(depth, dtype=np.int64)
     node_n = np.empty(depth, dtype=np.int64)
@@ -143,7 +159,7 @@ def pairwise_sum(a: np.ndarray, start: int, n: int) -> float:
             values[n_values - 2] = values[n_values - 2] + values[n_values - 1]
             n_values -= 1
             top -= 1
-    return values[0]
+    return 0.0 + values[0]
 
 
 @nb.njit(cache=True)
@@ -189,37 +205,37 @@ def charger_step(a_ch, action_col, mode, slot, t, e, connected, e_min, e_max, et
             shift[c] = 0.0
             if conn_r[c] == 0.0:  # no EV: eq. (5) with A = 0 leaves exactly 0 kW
                 p = 0.0
-                clipped = abs(p_req) if mode == 0 else max(abs(a) - 1.0, 0.0) * (charge_kw[c] if a >= 0 else discharge_kw[c])
+                clipped = abs(p_req) if mode == 0 else _maximum(abs(a) - 1.0, 0.0) * (charge_kw[c] if a >= 0 else discharge_kw[c])
                 delta = 0.0
             else:
                 conn, eta_ch, eta_dis = conn_r[c], etac_r[c], etad_r[c]
                 # eqs. (1), (2), (5): the feasible interval, and the projection onto it
-                upper = min(charge_kw[c], (emax_r[c] - ek) / (eta_ch * dt_h))
-                lower = min(discharge_kw[c], (ek - emin_r[c]) * eta_dis / dt_h)
-                upper = max(upper, 0.0) * conn
-                lower = -max(lower, 0.0) * conn
-                p = min(max(p_req, lower), upper)
+                upper = _minimum(charge_kw[c], (emax_r[c] - ek) / (eta_ch * dt_h))
+                lower = _minimum(discharge_kw[c], (ek - emin_r[c]) * eta_dis / dt_h)
+                upper = _maximum(upper, 0.0) * conn
+                lower = -_maximum(lower, 0.0) * conn
+                p = _minimum(_maximum(p_req, lower), upper)
                 clipped = abs(p_req - p)
                 if mode != 0:  # the deadline mappings (physics.deadline_power_kw)
                     p_power_mode = p
-                    a_dl = min(max(a, -1.0), 1.0)
+                    a_dl = _minimum(_maximum(a, -1.0), 1.0)
                     if mode == 2:
                         a_dl = 0.5 * (a_dl + 1.0)
-                    steps_left = max(depstep_r[c] - s, 1.0)
+                    steps_left = _maximum(depstep_r[c] - s, 1.0)
                     later = (steps_left - 1.0) * charge_kw[c] * eta_ch * dt_h
                     slack = later + ek - target
-                    p_must = max(-slack / (eta_ch * dt_h), 0.0)
+                    p_must = _maximum(-slack / (eta_ch * dt_h), 0.0)
                     p_v2g = -slack * eta_dis / dt_h if slack > 0 else p_must
-                    p_fast = max(target - ek, 0.0) / (eta_ch * dt_h)
-                    p_must = min(max(p_must, lower), upper)
-                    p_v2g = min(max(p_v2g, lower), p_must)
-                    p_fast = min(max(p_fast, p_must), upper)
+                    p_fast = _maximum(target - ek, 0.0) / (eta_ch * dt_h)
+                    p_must = _minimum(_maximum(p_must, lower), upper)
+                    p_v2g = _minimum(_maximum(p_v2g, lower), p_must)
+                    p_fast = _minimum(_maximum(p_fast, p_must), upper)
                     if a_dl >= 0.0:
                         p = p_must + a_dl * (p_fast - p_must)
                     else:
                         p = p_must + a_dl * (p_must - p_v2g)
                     shift[c] = abs(p - p_power_mode)
-                    clipped = max(abs(a) - 1.0, 0.0) * (charge_kw[c] if a >= 0 else discharge_kw[c])
+                    clipped = _maximum(abs(a) - 1.0, 0.0) * (charge_kw[c] if a >= 0 else discharge_kw[c])
                 # eq. (4)
                 delta = (p * eta_ch if p >= 0.0 else p / eta_dis) * dt_h
             e_new = ek + delta
@@ -232,7 +248,7 @@ def charger_step(a_ch, action_col, mode, slot, t, e, connected, e_min, e_max, et
                 e_next_out[k, c] = e_new * (1.0 - (1.0 if dep_r[c] else 0.0))
             ev_energy_out[k, c] = e_new * conn_r[c]
             ageing[c] = abs(delta) / cap_r[c]
-            unmet[c] = max(target - e_new, 0.0) * (1.0 if dep_r[c] else 0.0)
+            unmet[c] = _maximum(target - e_new, 0.0) * (1.0 if dep_r[c] else 0.0)
         row_out[k, 0] = kappa_half * pairwise_sum(ageing, 0, n_ch) / cycle_life  # eq. (6) x kappa
         row_out[k, 1] = pairwise_sum(unmet, 0, n_ch)  # eq. (12) / sigma
         row_out[k, 2] = pairwise_sum(clipped_out[k], 0, n_ch)
@@ -272,22 +288,22 @@ def station_step(ev_kw, pv_kw, actions, trade_col, greedy, over, buy, sell, trad
         trade_action_clipped = 0.0
         if over[k]:
             for s in range(n_st):
-                clipped_fraction = min(max(fraction[s], 0.0), 1.0)
+                clipped_fraction = _minimum(_maximum(fraction[s], 0.0), 1.0)
                 work[s] = abs(fraction[s] - clipped_fraction)
                 fraction[s] = clipped_fraction
             trade_action_clipped = pairwise_sum(work, 0, n_st)
         for s in range(n_st):
-            offer[s] = fraction[s] * max(-net_out[k, s], 0.0)
-            bid[s] = fraction[s] * max(net_out[k, s], 0.0)
+            offer[s] = fraction[s] * _maximum(-net_out[k, s], 0.0)
+            bid[s] = fraction[s] * _maximum(net_out[k, s], 0.0)
         total_offer, total_bid = pairwise_sum(offer, 0, n_st), pairwise_sum(bid, 0, n_st)
-        matched = min(total_offer, total_bid)
+        matched = min(total_offer, total_bid)  # Python's min, as physics.match_trades_kw
         for s in range(n_st):
             if matched > 0.0:
                 trade = bid[s] * (matched / total_bid) - offer[s] * (matched / total_offer)
             else:
                 trade = 0.0
             residual = net_out[k, s] - trade
-            imp, exp = max(residual, 0.0), max(-residual, 0.0)
+            imp, exp = _maximum(residual, 0.0), _maximum(-residual, 0.0)
             trade_out[k, s], import_out[k, s], export_out[k, s] = trade, imp, exp
             work[s] = imp * buy[k] - exp * sell[k]
             station_cost_out[k, s] = (work[s] + trade * trade_price[k]) * dt_h
@@ -316,7 +332,7 @@ def voltage_cost(v, v_lower, v_upper, beta, vvn_out, row_out):
         for b in range(n_bus):
             above += v[k, b] > v_upper
             below += v[k, b] < v_lower
-            excess[b] = max(v[k, b] - v_upper, 0.0) + max(v_lower - v[k, b], 0.0)
+            excess[b] = _maximum(v[k, b] - v_upper, 0.0) + _maximum(v_lower - v[k, b], 0.0)
         vvn = above + below
         vva = pairwise_sum(excess, 0, n_bus)
         vvn_out[k] = vvn
@@ -325,33 +341,30 @@ def voltage_cost(v, v_lower, v_upper, beta, vvn_out, row_out):
 
 
 @nb.njit(cache=True)
-def observations(rows, slot, t, e, v, static_obs, conn_count, conn_index, e_target, inv_capacity, steps_left,
-                 inv_full_step_kwh, er_start, v_start, v_mid, v_half_inv, extended, ext_start, inv_n_steps, obs_out):
+def observations(rows, slot, t, e, v, static_obs, e_target, inv_capacity, steps_left, inv_full_step_kwh,
+                 er_start, v_start, v_mid, v_half_inv, extended, ext_start, inv_n_steps, obs_out):
     """``EVChargingGridEnv._observation`` of sub-envs ``rows`` into ``obs_out[rows]`` (float32):
     the day's static entries at step ``t[k]`` with ``E^r / E^cap`` (every 3rd entry from
     ``er_start``), the scaled voltages (from ``v_start``) and, for the extended observation,
-    laxity and headroom (every 3rd entry from ``ext_start`` / ``ext_start + 1``).
-
-    Only the ``conn_count[d, s]`` chargers with an EV (``conn_index[d, s, :count]``) are
-    computed: for a charger without one, ``inv_capacity``, ``steps_left`` and
-    ``inv_full_step_kwh`` are 0 (they carry the factor ``A_{i,t} = 0``), so its three entries are
-    0, which is what the static observation holds there."""
-    n_bus = v.shape[1]
+    laxity and headroom (every 3rd entry from ``ext_start`` / ``ext_start + 1``), for every
+    charger (one without an EV gives numpy's zeros, signs included, or its NaN for a 0 kW one)."""
+    n_ch, n_bus = e.shape[1], v.shape[1]
     for i in range(rows.shape[0]):
         k = rows[i]
         d, s = slot[k], t[k]
         out, e_r, v_r = obs_out[k], e[k], v[k]
-        target_r, inv_cap_r, index_r = e_target[d, s], inv_capacity[d, s], conn_index[d, s]
+        target_r, inv_cap_r = e_target[d, s], inv_capacity[d, s]
         out[:] = static_obs[d, s]
         if extended:
             steps_left_r, inv_full_r = steps_left[d, s], inv_full_step_kwh[d, s]
-        for j in range(conn_count[d, s]):
-            c = index_r[j]
-            gap = target_r[c] - e_r[c]
-            out[er_start + 3 * c] = max(gap, 0.0) * inv_cap_r[c]
-            if extended:
-                laxity = (steps_left_r[c] - max(gap, 0.0) * inv_full_r[c]) * inv_n_steps
-                out[ext_start + 3 * c] = min(max(laxity, -1.0), 1.0)
-                out[ext_start + 3 * c + 1] = max(-gap, 0.0) * inv_cap_r[c]
+            for c in range(n_ch):
+                gap = target_r[c] - e_r[c]
+                out[er_start + 3 * c] = _maximum(gap, 0.0) * inv_cap_r[c]
+                laxity = (steps_left_r[c] - _maximum(gap, 0.0) * inv_full_r[c]) * inv_n_steps
+                out[ext_start + 3 * c] = _minimum(_maximum(laxity, -1.0), 1.0)
+                out[ext_start + 3 * c + 1] = _maximum(-gap, 0.0) * inv_cap_r[c]
+        else:
+            for c in range(n_ch):
+                out[er_start + 3 * c] = _maximum(target_r[c] - e_r[c], 0.0) * inv_cap_r[c]
         for b in range(n_bus):
             out[v_start + b] = (v_r[b] - v_mid) * v_half_inv

@@ -27,7 +27,7 @@ class StationSpec:
     Attributes:
         bus: pandapower bus index (0-indexed; bus 0 is the substation in case33bw).
         n_chargers: number of bidirectional chargers (one EV each).
-        charge_kw: maximum charging power per charger, kW (paper: 22 kW).
+        charge_kw: maximum charging power per charger, kW, > 0 (paper: 22 kW).
         discharge_kw: maximum discharging (V2G) power per charger, kW.
         pv_kwp: installed PV peak power at the station, kWp (paper: 13 kWp).
         session_profile: who plugs in: ``"workplace"`` (the paper's, ACN-fitted daytime
@@ -50,6 +50,9 @@ class StationSpec:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"StationSpec.{name} must be finite and >= 0, got {value!r}")
+        if self.charge_kw == 0:  # a charger that cannot charge: the deadline mapping and laxity divide by P^ch
+            raise ValueError("StationSpec.charge_kw must be > 0 (a charger that cannot charge has no "
+                             f"deadline or laxity), got {self.charge_kw!r}")
         if self.session_profile not in SESSION_PROFILES:
             raise ValueError(f"StationSpec.session_profile must be one of {SESSION_PROFILES}, "
                              f"got {self.session_profile!r}")
