@@ -127,7 +127,7 @@ def info_seconds_per_step(env, repeats: int = 200) -> float:
     """Seconds one step of ``env`` spends making its ``info`` dicts: one
     :class:`evsafe.envs.batched.StepInfo` per sub-env (:func:`evsafe.envs.batched.step_infos`),
     as ``step_wait`` makes them, on one real step's values. Using an entry other than ``cost``
-    later adds that sub-env's other entries (about 3 us, not timed)."""
+    later adds that sub-env's other entries (about 6.4 us, measured best of 50 steps at K = 64; not timed here)."""
     from evsafe.envs.batched import _ARRAY_INFO_KEYS, _LAZY_SCALAR_KEYS, step_infos
 
     env.seed(0)
