@@ -186,3 +186,32 @@ def test_oracle_solve_prints_nothing(capfd):
     assert solve_oracle_day(env.scenario, oracle_problem_from_env(env)).status == "optimal"
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+def test_exclusivity_falls_back_to_whole_steps_for_interchangeable_evs():
+    """Six identical EVs parked beside a 3 kW PV surplus sold at -0.50 AUD/kWh for four steps:
+    the relaxation burns the surplus with one EV charging and discharging at once, and each round
+    of per-pair binaries only moves the burning to another EV (six rounds before none is left).
+    With max_rounds=3 the fallback binds every connected charger of those steps and reaches the
+    same optimum as the per-pair rounds do with enough of them; without it the solve failed."""
+    n_ev = 6
+    buy, sell = np.full(N, 0.30), np.full(N, 0.05)
+    sell[40:44] = -0.50
+    pv = np.zeros((N, 1))
+    pv[40:44] = 3.0
+    sessions = EVSessions(
+        station=[0] * n_ev, charger=list(range(n_ev)), arrival_step=[36] * n_ev, departure_step=[48] * n_ev,
+        e_arrival_kwh=[30.0] * n_ev, e_target_kwh=[30.0] * n_ev, capacity_kwh=[CAP] * n_ev,
+        e_min_kwh=[0.0] * n_ev, e_max_kwh=[CAP] * n_ev, eta_ch=[0.9] * n_ev, eta_dis=[0.9] * n_ev,
+    )
+    scenario = Scenario("burn", DT, buy, sell, 0.5 * (buy + sell), pv, np.full(N, 0.3), sessions, EVSessions.empty())
+    station = (StationSpec(bus=8, n_chargers=n_ev, charge_kw=22.0, discharge_kw=22.0, pv_kwp=3.0),)
+    env = EVChargingGridEnv(scenarios=[scenario], stations=station, kappa_batt=KAPPA, cycle_life=LCYC, sigma=1.0)
+    problem = oracle_problem_from_env(env, voltage_limits=False)
+    per_pair = solve_oracle_day(scenario, problem, max_rounds=10)  # needs 7 solves
+    fallback = solve_oracle_day(scenario, problem, max_rounds=3)
+    assert fallback.objective_aud == pytest.approx(per_pair.objective_aud, rel=1e-6, abs=1e-9)
+    assert fallback.objective_aud > 0.0  # burning is not free once it is excluded
+    assert fallback.binaries >= n_ev * 4  # every EV of the four steps
+    with pytest.raises(OracleError, match="rounds of exclusivity binaries per"):
+        solve_oracle_day(scenario, problem, max_rounds=0)

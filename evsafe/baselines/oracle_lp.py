@@ -37,7 +37,10 @@ Exclusivity (eqs. 1-3): with ``eta^ch eta^disch < 1`` charging and discharging o
 same time only burns energy, so the relaxation is exact unless burning energy pays (negative
 wholesale prices with an export surplus). The solution is checked; wherever it does both,
 a binary ``z`` is added for those pairs and the problem is solved again (repeated until no
-pair does both), so the returned schedule never charges and discharges one EV at once.
+pair does both), so the returned schedule never charges and discharges one EV at once. When
+``max_rounds`` rounds of that are not enough (many interchangeable EVs: the relaxation moves the
+burning to another EV of the same step each round), every connected charger of each step where
+it happened gets a binary, for up to ``max_rounds`` more rounds.
 
 Solves print nothing: cvxpy runs HiGHS with ``verbose=False`` and ``output_flag=False``, and
 the banner HiGHS's C++ code writes to the process's stdout when a process builds its first
@@ -165,7 +168,8 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
     Args:
         scenario: the day (perfect foresight: every price, PV, base load and EV of it).
         problem: network, limits and cost coefficients.
-        max_rounds: rounds of exclusivity binaries before giving up.
+        max_rounds: rounds of exclusivity binaries per (step, charger) pair that did both, and
+            then as many rounds binding every connected charger of such a step, before giving up.
         exclusivity: at which steps a schedule may not charge and discharge one EV at once,
             see :data:`EXCLUSIVITY_RULES` (``"first_step"``: the later steps of ``p_kw`` are the
             net power ``p^ch - p^dis`` of the relaxation).
@@ -187,16 +191,27 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
         raise ValueError(f"solve_oracle_day: exclusivity must be one of {EXCLUSIVITY_RULES}, got {exclusivity!r}")
     offset = _check_offset(voltage_offset_pu, scenario, problem)
     exclusive: np.ndarray | None = None
-    for _ in range(max_rounds):
+    for _ in range(max_rounds):  # binaries for the (step, charger) pairs that did both
         result, both, pair_step = _solve(scenario, problem, exclusive, offset)
         if exclusivity == "first_step":
             both &= pair_step == 0
         if not both.any():
             return result
         exclusive = both if exclusive is None else (exclusive | both)
+    # Still not exclusive: with many interchangeable EVs (burning a surplus at a negative price)
+    # the relaxation moves the simultaneous charge and discharge to another EV of the same step
+    # every round. Then bind every connected charger of each step where it happened, step by step.
+    for _ in range(max_rounds):
+        exclusive = exclusive | np.isin(pair_step, np.unique(pair_step[exclusive]))
+        result, both, pair_step = _solve(scenario, problem, exclusive, offset)
+        if exclusivity == "first_step":
+            both &= pair_step == 0
+        if not both.any():
+            return result
+        exclusive = exclusive | both
     raise OracleError(
         f"oracle: scenario {scenario.name!r} still charges and discharges one EV at once after "
-        f"{max_rounds} rounds of exclusivity binaries"
+        f"{max_rounds} rounds of exclusivity binaries per (step, charger) and {max_rounds} per step"
     )
 
 
