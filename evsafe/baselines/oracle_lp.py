@@ -191,24 +191,19 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
         raise ValueError(f"solve_oracle_day: exclusivity must be one of {EXCLUSIVITY_RULES}, got {exclusivity!r}")
     offset = _check_offset(voltage_offset_pu, scenario, problem)
     exclusive: np.ndarray | None = None
-    for _ in range(max_rounds):  # binaries for the (step, charger) pairs that did both
+    pair_step: np.ndarray | None = None  # step of each connected (step, charger) pair, from _solve
+    for round_ in range(2 * max_rounds):  # binaries for the (step, charger) pairs that did both
+        if round_ >= max_rounds:
+            # Still not exclusive: with many interchangeable EVs (burning a surplus at a negative
+            # price) the relaxation moves the simultaneous charge and discharge to another EV of
+            # the same step every round. Bind every connected charger of each such step.
+            exclusive = exclusive | np.isin(pair_step, np.unique(pair_step[exclusive]))
         result, both, pair_step = _solve(scenario, problem, exclusive, offset)
         if exclusivity == "first_step":
             both &= pair_step == 0
         if not both.any():
             return result
         exclusive = both if exclusive is None else (exclusive | both)
-    # Still not exclusive: with many interchangeable EVs (burning a surplus at a negative price)
-    # the relaxation moves the simultaneous charge and discharge to another EV of the same step
-    # every round. Then bind every connected charger of each step where it happened, step by step.
-    for _ in range(max_rounds):
-        exclusive = exclusive | np.isin(pair_step, np.unique(pair_step[exclusive]))
-        result, both, pair_step = _solve(scenario, problem, exclusive, offset)
-        if exclusivity == "first_step":
-            both &= pair_step == 0
-        if not both.any():
-            return result
-        exclusive = exclusive | both
     raise OracleError(
         f"oracle: scenario {scenario.name!r} still charges and discharges one EV at once after "
         f"{max_rounds} rounds of exclusivity binaries per (step, charger) and {max_rounds} per step"

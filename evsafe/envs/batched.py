@@ -53,14 +53,12 @@ _BATCH_INFO_KEYS = (*_INFO_KEYS, "TimeLimit.truncated")
 #: the entries every consumer reads at every step (SB3's replay buffer, the SACL cost buffers):
 #: held by each sub-env's ``StepInfo`` from the start
 _EAGER_INFO_KEYS = ("cost", "TimeLimit.truncated")
-#: the other scalar entries, in ``_BATCH_INFO_KEYS`` order: python numbers from ``(K,)`` arrays on first use
-_LAZY_SCALAR_KEYS = tuple(key for key in _INFO_KEYS if key not in _EAGER_INFO_KEYS and key not in {
-    "trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw", "station_cost_aud",
-    "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing", "clipped_kw_per_charger", "voltages"})
 #: the array entries (per station, charger or bus), in ``_INFO_KEYS`` order: row views of ``(K, ...)`` arrays on first use
 _ARRAY_INFO_KEYS = ("trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw",
                     "station_cost_aud", "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing",
                     "clipped_kw_per_charger", "voltages")
+#: the other scalar entries, in ``_BATCH_INFO_KEYS`` order: python numbers from ``(K,)`` arrays on first use
+_LAZY_SCALAR_KEYS = tuple(key for key in _INFO_KEYS if key not in _EAGER_INFO_KEYS and key not in _ARRAY_INFO_KEYS)
 _LAZY_SET = frozenset(_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS)
 #: ``(key, position in _LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS, or -1 for an eager key)`` in ``_BATCH_INFO_KEYS`` order
 _FILL_ORDER = tuple((key, (_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS).index(key) if key in _LAZY_SET else -1)
