@@ -289,3 +289,56 @@ def test_station_spec_refuses_a_charger_that_cannot_charge():
     with pytest.raises(ValueError, match="charge_kw must be > 0"):
         StationSpec(bus=8, charge_kw=0.0)
     StationSpec(bus=8, discharge_kw=0.0)  # no V2G is fine
+
+
+def test_active_chargers_lists():
+    from evsafe.envs.batched_kernels import active_chargers
+
+    mask = np.array([[False, True, False, True], [False, False, False, False], [True, True, True, True]])
+    n, idx = active_chargers(mask)
+    assert n.tolist() == [2, 0, 4]
+    assert idx[0, :2].tolist() == [1, 3] and idx[2].tolist() == [0, 1, 2, 3]
+    assert idx.dtype == np.int32 and n.dtype == np.int64
+
+
+@pytest.mark.parametrize("config", [TRAINING, PAPER, {**TRAINING, "action_mode": "deadline",
+                                                       "action_granularity": "charger", "observation": "paper"}])
+def test_kernels_skip_only_what_is_zero(config):
+    """The kernels compute only the chargers with an EV (or one arriving next); the others' outputs
+    are zero-filled. Against the same kernels run over every charger (the dense path: ``over``
+    set, all chargers listed as connected), every output and observation entry is the same to the
+    last bit, signs of zeros included, over two days of random actions in [-1, 1]."""
+    from evsafe.envs import batched_kernels as kernels
+
+    env = BatchedEVChargingGrid(4, n_days=5, preset="stressed", **config)
+    env.seed(4)
+    env.reset()
+    st, cfg, k_envs, n_ch = env._stacks, env.config, env.num_envs, env.n_chargers
+    every_n = np.full_like(st["connected_n"], n_ch)
+    every_idx = np.broadcast_to(np.arange(n_ch, dtype=np.int32), st["connected_idx"].shape).copy()
+    rng = np.random.default_rng(4)
+    n_skipped = 0
+    for _ in range(2 * env.n_steps):
+        a = rng.uniform(-1, 1, size=(k_envs, env.action_space.shape[0]))
+        results = []
+        for over in (np.zeros(k_envs, dtype=bool), np.ones(k_envs, dtype=bool)):
+            outs = [np.full((k_envs, n_ch), np.nan) for _ in range(5)] + [np.full((k_envs, 4), np.nan)]
+            kernels.charger_step(a, env._action_col, env._mode, over, env.slot, env.t, env.energy_kwh,
+                                 st["connected"], st["e_min_kwh"], st["e_max_kwh"], st["eta_ch"], st["eta_dis"],
+                                 st["e_target_kwh"], st["capacity_kwh"], st["departing"], st["departure_step"],
+                                 st["arriving"], st["e_arrival_kwh"], st["active_n"], st["active_idx"],
+                                 env._charge_kw, env._discharge_kw, env.dt_h, cfg.kappa_batt * 0.5, cfg.cycle_life,
+                                 *outs)
+            results.append([x.tobytes() for x in outs])
+        assert results[0] == results[1]
+        sparse = env._observations(env._rows)
+        ext = (st["steps_left"], st["inv_full_step_kwh"]) if env._extended else (st["inv_capacity"],) * 2
+        dense = np.full_like(sparse, np.nan)
+        kernels.observations(env._rows, env.slot, env.t, env.energy_kwh, env.voltages_pu, st["static_obs"],
+                             st["e_target_kwh"], st["inv_capacity"], *ext, every_n, every_idx, env._er_start,
+                             env._v_start, env._v_mid, env._v_half_inv, env._extended, env._ext_start,
+                             1.0 / env.n_steps, dense)
+        assert sparse.tobytes() == dense.tobytes()
+        n_skipped += int((n_ch - st["active_n"][env.slot, env.t]).sum())
+        env.step(a)
+    assert n_skipped > 0.5 * 2 * env.n_steps * k_envs * n_ch  # most charger-steps had nothing to compute

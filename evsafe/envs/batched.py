@@ -303,6 +303,13 @@ class BatchedEVChargingGrid(VecEnv):
                  base_p=env._base_p_t, base_q=env._base_q_t, inv_capacity=env._inv_capacity)
         if self._extended:
             d.update(steps_left=env._steps_left, inv_full_step_kwh=env._inv_full_step_kwh)
+        # the chargers each kernel computes at a step (the others' outputs are zeros there):
+        # with an EV (observation), with an EV or one arriving at the next step (charger step)
+        connected = d["connected"] > 0.0
+        d["connected_n"], d["connected_idx"] = kernels.active_chargers(connected)
+        active = connected.copy()
+        active[:-1] |= d["arriving"][1:]
+        d["active_n"], d["active_idx"] = kernels.active_chargers(active)
         if self._stacks is None:
             self.n_steps, self.dt_h = env.n_steps, env.dt_h
             self._stacks = {name: np.zeros((8, *v.shape), dtype=v.dtype) for name, v in d.items()}
@@ -321,7 +328,7 @@ class BatchedEVChargingGrid(VecEnv):
 
     def load_days(self, split: str = "train") -> int:
         """Build the tables of every day of ``split`` now (otherwise each day's are built the first
-        time a sub-env meets it: about 4 ms per day with 160 chargers, measured). Returns the
+        time a sub-env meets it: about 7 ms per day with 160 chargers, measured). Returns the
         number of days loaded; transitions are the same either way."""
         n_days = len(self.scenarios.days(split))
         for day in range(n_days):
@@ -366,11 +373,13 @@ class BatchedEVChargingGrid(VecEnv):
         """The observations of sub-envs ``rows``, written into ``out`` (a new ``(K, obs_dim)``
         float32 array by default; rows not in ``rows`` are left as they are)."""
         st = self._stacks
-        if out is None:
-            out = np.zeros((self.num_envs, *self.observation_space.shape), dtype=np.float32)
+        if out is None:  # every entry of the rows in ``rows`` is written
+            alloc = np.empty if rows is self._rows else np.zeros
+            out = alloc((self.num_envs, *self.observation_space.shape), dtype=np.float32)
         ext = (st["steps_left"], st["inv_full_step_kwh"]) if self._extended else (st["inv_capacity"],) * 2
         kernels.observations(rows, self.slot, self.t, self.energy_kwh, self.voltages_pu, st["static_obs"],
-                             st["e_target_kwh"], st["inv_capacity"], *ext, self._er_start, self._v_start,
+                             st["e_target_kwh"], st["inv_capacity"], *ext, st["connected_n"], st["connected_idx"],
+                             self._er_start, self._v_start,
                              self._v_mid, self._v_half_inv, self._extended, self._ext_start, 1.0 / self.n_steps, out)
         return out
 
@@ -393,29 +402,32 @@ class BatchedEVChargingGrid(VecEnv):
         a = np.asarray(self._actions, dtype=np.float64).reshape(k_envs, -1)
         if a.shape[1] != n_ca + n_ta:
             raise ValueError(f"actions must have shape ({k_envs}, {n_ca + n_ta}), got {np.shape(self._actions)}")
-        a_abs_max = np.abs(a).max(axis=1)
-        if not np.isfinite(a_abs_max).all():
+        over = np.empty(k_envs, dtype=bool)
+        if not kernels.check_actions(a, over):
             raise ValueError("actions contain non-finite values")
-        buy, sell, trade_price = st["buy"][slot, t], st["sell"][slot, t], st["trade"][slot, t]
+        buy, sell, trade_price, pv_kw = np.empty(k_envs), np.empty(k_envs), np.empty(k_envs), np.empty((k_envs, n_st))
+        departing = np.empty((k_envs, n_ch), dtype=bool)
+        kernels.gather_step(slot, t, st["buy"], st["sell"], st["trade"], st["pv"], st["departing"],
+                            buy, sell, trade_price, pv_kw, departing)
 
         # chargers: eqs. (1)-(6) and (12), one compiled loop over K x n_chargers
         p_kw, clipped_kw, delta_e, e_next, ev_energy = (np.empty((k_envs, n_ch)) for _ in range(5))
         charger_rows = np.empty((k_envs, 4))
-        kernels.charger_step(a, self._action_col, self._mode, slot, t, self.energy_kwh,
+        kernels.charger_step(a, self._action_col, self._mode, over, slot, t, self.energy_kwh,
                              st["connected"], st["e_min_kwh"], st["e_max_kwh"], st["eta_ch"], st["eta_dis"],
                              st["e_target_kwh"], st["capacity_kwh"], st["departing"], st["departure_step"],
-                             st["arriving"], st["e_arrival_kwh"], self._charge_kw, self._discharge_kw, dt,
+                             st["arriving"], st["e_arrival_kwh"], st["active_n"], st["active_idx"],
+                             self._charge_kw, self._discharge_kw, dt,
                              cfg.kappa_batt * 0.5, cfg.cycle_life, p_kw, clipped_kw, delta_e, e_next, ev_energy,
                              charger_rows)
         degradation, unmet_kwh, clipped_total, deadline_shift_kw = charger_rows.T
         unmet_penalty = cfg.sigma * unmet_kwh
 
         # stations: trading, grid exchange, eq. (13)
-        pv_kw = st["pv"][slot, t]
         ev_kw = p_kw @ self._station_of_charger_t
         net_kw, trade_kw, import_kw, export_kw, station_cost = (np.empty((k_envs, n_st)) for _ in range(5))
         station_rows = np.empty((k_envs, 3))
-        kernels.station_step(ev_kw, pv_kw, a, n_ca, n_ta == 0, a_abs_max > 1.0, buy, sell, trade_price, dt,
+        kernels.station_step(ev_kw, pv_kw, a, n_ca, n_ta == 0, over, buy, sell, trade_price, dt,
                              net_kw, trade_kw, import_kw, export_kw, station_cost, station_rows)
         energy_cost, matched, trade_action_clipped = station_rows.T
 
@@ -426,7 +438,6 @@ class BatchedEVChargingGrid(VecEnv):
         kernels.voltage_cost(v, cfg.v_lower, cfg.v_upper, cfg.beta, vvn, voltage_rows)
         vva, cost = voltage_rows.T
         reward = -(energy_cost + degradation + unmet_penalty)
-        departing = st["departing"][slot, t]
 
         # one info dict per sub-env (StepInfo): cost now, the other entries from these batch
         # arrays when first used (python numbers for the scalars, row views for the arrays)
@@ -444,8 +455,8 @@ class BatchedEVChargingGrid(VecEnv):
         self.last_battery_delta_kwh = delta_e
         obs = self._observations(rows)
         dones = t >= self.n_steps
-        done_rows = np.flatnonzero(dones)
-        if len(done_rows):
+        if dones.any():
+            done_rows = np.flatnonzero(dones)
             for k in done_rows:
                 infos[k]["terminal_observation"] = obs[k].copy()
                 self.reset_infos[k] = self._reset_one(int(k), None, None)

@@ -23,10 +23,22 @@ env (``tests/test_batched_env.py``) the per-charger quantities are bit-identical
 sums and voltages agree to rounding (the test allows 1e-12; their BLAS products have other shapes);
 ``tests/test_training_vec_env.py`` checks that training through either gives the same models.
 
+**Only the chargers that can change anything are computed.** Per day and step the stacks hold
+the chargers with an EV (``connected_n`` / ``connected_idx``) and those with an EV now or one
+arriving at the next step (``active_n`` / ``active_idx``), built once per day by
+:func:`active_chargers`. A charger outside them holds ``+-0.0`` kWh and every output of its step
+and every computed observation entry is ``+0.0`` in numpy too, so the kernels zero-fill those
+(or keep the static row's ``+0.0``) and loop over the listed chargers only (:func:`charger_step`
+states when: the deadline mappings with no action entry outside ``[-1, 1]``; the power mode
+and clipped actions run every charger). ``tests/test_batched_env.py`` checks this against the
+same kernels run over every charger, bit for bit; on the stressed preset about 78 % of the
+charger-steps have no EV (measured on its train days at one state of a K = 64 run: 21.9 %
+connected).
+
 Compiled on first use and cached on disk (``cache=True``; numba's ``__pycache__`` next to this
 file, or its user-wide cache where that is not writable): the first process to step a batched
-env compiles for about 6 s (measured on the 2-core machine, ``NUMBA_CACHE_DIR`` empty), later
-ones load the cache in about 0.3 s.
+env compiles for about 11 s (measured on the 2-core machine, ``NUMBA_CACHE_DIR`` empty), later
+ones load the cache in about 0.35 s.
 """
 
 from __future__ import annotations
@@ -51,7 +63,7 @@ def _minimum(a: float, b: float) -> float:
     return a if (a < b or a != a) else b
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _block_sum(a: np.ndarray, start: int, n: int) -> float:
     """numpy's pairwise summation of ``a[start:start + n]`` for ``n <= 128`` (one leaf)."""
     if n < 8:
@@ -80,7 +92,7 @@ def _block_sum(a: np.ndarray, start: int, n: int) -> float:
     return res
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _halves(n: int) -> int:
     """numpy's split point of a pairwise sum of ``n > 128`` terms (half, down to a multiple of 8)."""
     half = n // 2
@@ -130,8 +142,14 @@ def pairwise_sum(a: np.ndarray, start: int, n: int) -> float:
     split at a multiple of 8, the result added to the identity ``+0.0``). The halving is walked with an explicit stack, not recursion
     (numba's on-disk cache does not reload self-recursive functions reliably); up to 1,024
     terms by nested halvings that allocate nothing."""
+    # numpy adds the run to its identity, +0.0
+    if n <= 128:  # one leaf, and one halving (n <= 241) below: the common sizes, without a call
+        return 0.0 + _block_sum(a, start, n)
+    h = _halves(n)
+    if n - h <= 128:
+        return 0.0 + (_block_sum(a, start, h) + _block_sum(a, start + h, n - h))
     if n <= 1024:
-        return 0.0 + _sum_split4(a, start, n)  # numpy adds the run to its identity, +0.0
+        return 0.0 + _sum_split4(a, start, n)
     depth = 64  # each level at least halves n: enough for any int64 length
     node_start = np.empty(depth, dtype=np.int64)
     node_n = np.empty(depth, dtype=np.int64)
@@ -162,19 +180,33 @@ def pairwise_sum(a: np.ndarray, start: int, n: int) -> float:
     return 0.0 + values[0]
 
 
+def active_chargers(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, idx)`` of a ``(n_steps + 1, n_ch)`` bool table: ``n[t]`` is the number of chargers
+    with ``mask[t]`` set (int64, ``(n_steps + 1,)``) and ``idx[t, :n[t]]`` those chargers in
+    increasing order (int32, ``(n_steps + 1, n_ch)``; the rest of a row is padding)."""
+    mask = np.asarray(mask, dtype=bool)
+    idx = np.argsort(~mask, axis=1, kind="stable").astype(np.int32)
+    return mask.sum(axis=1).astype(np.int64), idx
+
+
 @nb.njit(cache=True)
-def charger_step(a_ch, action_col, mode, slot, t, e, connected, e_min, e_max, eta_ch_t, eta_dis_t, e_target,
-                 capacity, departing, departure_step, arriving, e_arrival, charge_kw, discharge_kw, dt_h, kappa_half,
-                 cycle_life, p_out, clipped_out, delta_out, e_next_out, ev_energy_out, row_out):
+def charger_step(a_ch, action_col, mode, over, slot, t, e, connected, e_min, e_max, eta_ch_t, eta_dis_t, e_target,
+                 capacity, departing, departure_step, arriving, e_arrival, active_n, active_idx, charge_kw,
+                 discharge_kw, dt_h, kappa_half, cycle_life, p_out, clipped_out, delta_out, e_next_out, ev_energy_out,
+                 row_out):
     """The chargers' half of a step for every sub-env (``EVChargingGridEnv.charger_request`` and
     eqs. 4, 6, 12 of its ``step``).
 
     Args:
         a_ch: charger actions, ``(K, n_charger_actions)``; charger ``c`` reads column ``action_col[c]``.
         mode: :data:`ACTION_MODE_CODES` of the config's ``action_mode``.
+        over: ``(K,)`` bool, the sub-env's action has an entry outside ``[-1, 1]``.
         slot, t: ``(K,)`` int64, each sub-env's day (row of the stacks) and step.
         e: energy per charger now, kWh, ``(K, n_ch)``.
         connected ... e_arrival: the schedule stacks, ``(n_days, n_steps + 1, n_ch)``.
+        active_n, active_idx: per day and step, how many chargers have an EV now or one arriving
+            at the next step, and which (``(n_days, n_steps + 1)``, ``(n_days, n_steps + 1, n_ch)``,
+            the first ``active_n`` entries of a row; :func:`active_chargers`).
         charge_kw, discharge_kw: ``P^ch`` / ``P^disch`` per charger, kW, ``(n_ch,)``.
         dt_h: step length, h; kappa_half: ``kappa^batt * 0.5``, AUD; cycle_life: ``L^cyc``.
         p_out, clipped_out, delta_out, e_next_out, ev_energy_out: ``(K, n_ch)`` outputs: applied
@@ -184,20 +216,43 @@ def charger_step(a_ch, action_col, mode, slot, t, e, connected, e_min, e_max, et
         row_out: ``(K, 4)`` output: degradation cost (AUD, eq. 6 x kappa), unmet energy of the EVs
             that leave (kWh, eq. 12 / sigma), total clipped power and the deadline mapping's
             shift (kW).
+
+    **Only the active chargers are computed where the rest is known to be zero.** A charger
+    with no EV now and none arriving at ``t + 1`` holds ``+-0.0`` kWh (a reset gives ``0.0``, a
+    departure ``E x 0``), so eqs. (1)-(6) and (12) give it ``+0.0`` for every output, bit for
+    bit, as long as its clipped power is ``+0.0`` too: true in the deadline mappings when no
+    action entry of the sub-env lies outside ``[-1, 1]`` (``over[k]`` false), not in the power
+    mode (an idle charger's clipped power is ``|a| P``). There the outputs are zero-filled and
+    only the ``active_n`` chargers run the step; otherwise every charger does. The sums run over
+    all ``n_ch`` entries either way (numpy's order, the zeros included).
     """
     n_envs, n_ch = e.shape
     ageing = np.empty(n_ch)
     unmet = np.empty(n_ch)
     shift = np.empty(n_ch)
+    every = np.arange(n_ch).astype(np.int32)
     for k in range(n_envs):
         d, s = slot[k], t[k]
+        if mode != 0 and not over[k]:
+            chargers, n_active = active_idx[d, s], active_n[d, s]
+            p_out[k, :] = 0.0
+            clipped_out[k, :] = 0.0
+            delta_out[k, :] = 0.0
+            e_next_out[k, :] = 0.0
+            ev_energy_out[k, :] = 0.0
+            ageing[:] = 0.0
+            unmet[:] = 0.0
+            shift[:] = 0.0
+        else:
+            chargers, n_active = every, n_ch
         # this step's rows of the day's tables (1-D views)
         conn_r, emin_r, emax_r = connected[d, s], e_min[d, s], e_max[d, s]
         etac_r, etad_r, target_r = eta_ch_t[d, s], eta_dis_t[d, s], e_target[d, s]
         cap_r, dep_r, depstep_r = capacity[d, s], departing[d, s], departure_step[d, s]
         arr_next_r, e_arr_next_r = arriving[d, s + 1], e_arrival[d, s + 1]
         e_r, a_r = e[k], a_ch[k]
-        for c in range(n_ch):
+        for i in range(n_active):
+            c = chargers[i]
             a = a_r[action_col[c]]
             ek, target = e_r[c], target_r[c]
             # eqs. (1)-(3): signed action -> requested power
@@ -313,6 +368,36 @@ def station_step(ev_kw, pv_kw, actions, trade_col, greedy, over, buy, sell, trad
 
 
 @nb.njit(cache=True)
+def check_actions(a, over_out):
+    """``over_out[k]``: row ``k`` of the actions ``(K, n_actions)`` has an entry outside
+    ``[-1, 1]``; returns whether every entry is finite."""
+    finite = True
+    for k in range(a.shape[0]):
+        over = False
+        for j in range(a.shape[1]):
+            x = a[k, j]
+            if not np.isfinite(x):
+                finite = False
+            elif abs(x) > 1.0:
+                over = True
+        over_out[k] = over
+    return finite
+
+
+@nb.njit(cache=True)
+def gather_step(slot, t, buy, sell, trade, pv, departing, buy_out, sell_out, trade_out, pv_out, departing_out):
+    """Each sub-env's row ``[slot[k], t[k]]`` of the price, PV and departure stacks (AUD/kWh,
+    kW per station, bool per charger) into the ``(K, ...)`` outputs."""
+    for k in range(slot.shape[0]):
+        d, s = slot[k], t[k]
+        buy_out[k], sell_out[k], trade_out[k] = buy[d, s], sell[d, s], trade[d, s]
+        for j in range(pv_out.shape[1]):  # plain loops: faster than numba's slice assignment (measured)
+            pv_out[k, j] = pv[d, s, j]
+        for j in range(departing_out.shape[1]):
+            departing_out[k, j] = departing[d, s, j]
+
+
+@nb.njit(cache=True)
 def gather_base_load(slot, t, base_p, base_q, pq_out):
     """``pq_out[k] = [base_p[slot[k], t[k]], base_q[slot[k], t[k]]]`` (kW, kvar), ``(K, 2 n_bus)``:
     the step's base load of every sub-env, laid out for LinDistFlow's ``[p q] M^T``."""
@@ -342,29 +427,40 @@ def voltage_cost(v, v_lower, v_upper, beta, vvn_out, row_out):
 
 @nb.njit(cache=True)
 def observations(rows, slot, t, e, v, static_obs, e_target, inv_capacity, steps_left, inv_full_step_kwh,
-                 er_start, v_start, v_mid, v_half_inv, extended, ext_start, inv_n_steps, obs_out):
+                 connected_n, connected_idx, er_start, v_start, v_mid, v_half_inv, extended, ext_start, inv_n_steps,
+                 obs_out):
     """``EVChargingGridEnv._observation`` of sub-envs ``rows`` into ``obs_out[rows]`` (float32):
     the day's static entries at step ``t[k]`` with ``E^r / E^cap`` (every 3rd entry from
     ``er_start``), the scaled voltages (from ``v_start``) and, for the extended observation,
-    laxity and headroom (every 3rd entry from ``ext_start`` / ``ext_start + 1``), for every
-    charger (one without an EV gives numpy's zeros, signs included, or its NaN for a 0 kW one)."""
-    n_ch, n_bus = e.shape[1], v.shape[1]
+    laxity and headroom (every 3rd entry from ``ext_start`` / ``ext_start + 1``).
+
+    Those charger entries are computed for the chargers with an EV only (``connected_n`` /
+    ``connected_idx``, as :func:`active_chargers`). The static row holds ``+0.0`` in them for
+    the others, which is what numpy computes for a charger without an EV: its energy is
+    ``+-0.0`` kWh (see :func:`charger_step`), its target, ``1 / E^cap``, steps left and
+    ``1 / (P^ch eta dt)`` entries are ``+0.0``, and every product and clip of those gives ``+0.0``."""
+    n_bus, n_obs = v.shape[1], obs_out.shape[1]
     for i in range(rows.shape[0]):
         k = rows[i]
         d, s = slot[k], t[k]
         out, e_r, v_r = obs_out[k], e[k], v[k]
         target_r, inv_cap_r = e_target[d, s], inv_capacity[d, s]
-        out[:] = static_obs[d, s]
+        static_r = static_obs[d, s]
+        for j in range(n_obs):  # a plain loop: faster than numba's slice assignment here (measured)
+            out[j] = static_r[j]
+        chargers, n_connected = connected_idx[d, s], connected_n[d, s]
         if extended:
             steps_left_r, inv_full_r = steps_left[d, s], inv_full_step_kwh[d, s]
-            for c in range(n_ch):
+            for j in range(n_connected):
+                c = chargers[j]
                 gap = target_r[c] - e_r[c]
                 out[er_start + 3 * c] = _maximum(gap, 0.0) * inv_cap_r[c]
                 laxity = (steps_left_r[c] - _maximum(gap, 0.0) * inv_full_r[c]) * inv_n_steps
                 out[ext_start + 3 * c] = _minimum(_maximum(laxity, -1.0), 1.0)
                 out[ext_start + 3 * c + 1] = _maximum(-gap, 0.0) * inv_cap_r[c]
         else:
-            for c in range(n_ch):
+            for j in range(n_connected):
+                c = chargers[j]
                 out[er_start + 3 * c] = _maximum(target_r[c] - e_r[c], 0.0) * inv_cap_r[c]
         for b in range(n_bus):
             out[v_start + b] = (v_r[b] - v_mid) * v_half_inv
