@@ -49,12 +49,67 @@ def test_meshed_net_is_refused_naming_the_loop():
         RadialNetwork.from_pandapower(net)
 
 
+def test_meshed_net_error_names_a_real_loop():
+    """The buses the error lists form a cycle of the net's graph (pandapower's own topology graph
+    as the reference), closed by the element it names."""
+    import re
+
+    import pandapower.topology as top
+
+    net = case33bw()
+    ties = net.line.index[~net.line.in_service]
+    net.line.loc[ties[2], "in_service"] = True
+    with pytest.raises(ValueError) as err:
+        RadialNetwork.from_pandapower(net)
+    buses = [int(b) for b in re.search(r"closes a loop: buses ([\d -]+) \(", str(err.value)).group(1).split(" - ")]
+    assert buses[0] == buses[-1] and len(set(buses[:-1])) == len(buses) - 1 >= 3
+    graph = top.create_nxgraph(net)
+    assert all(graph.has_edge(u, v) for u, v in zip(buses, buses[1:], strict=False))
+    tie = net.line.loc[ties[2]]
+    assert {int(tie.from_bus), int(tie.to_bus)} in [{u, v} for u, v in zip(buses, buses[1:], strict=False)]
+    assert f"line {ties[2]}" in str(err.value)
+
+
 def test_disconnected_net_is_refused_naming_an_island_bus():
     net = case33bw()
     line = net.line.index[(net.line.from_bus == 17) | (net.line.to_bus == 17)][0]  # 17 is a leaf (bus 18)
     net.line.loc[line, "in_service"] = False
-    with pytest.raises(ValueError, match="disconnected: bus 17 "):
+    with pytest.raises(ValueError, match="disconnected: bus 17 .* island has 1 bus"):
         RadialNetwork.from_pandapower(net)
+
+
+def test_disconnected_net_error_lists_the_island():
+    """Cut mid-feeder: the island the error lists is the set of buses pandapower's topology finds
+    unsupplied."""
+    import re
+
+    import pandapower.topology as top
+
+    net = case33bw()
+    line = net.line.index[(net.line.from_bus == 12) & (net.line.to_bus == 13)][0]
+    net.line.loc[line, "in_service"] = False
+    unsupplied = sorted(int(b) for b in top.unsupplied_buses(net))
+    assert len(unsupplied) > 3
+    with pytest.raises(ValueError) as err:
+        RadialNetwork.from_pandapower(net)
+    listed = re.search(r"island has (\d+) bus\(es\): ([\d, ]+) \(", str(err.value))
+    assert int(listed.group(1)) == len(unsupplied)
+    assert [int(b) for b in listed.group(2).split(", ")] == unsupplied
+
+
+@pytest.mark.parametrize("table", ["shunt", "impedance"])
+def test_elements_evsafe_does_not_model_are_refused(table):
+    import pandapower as pp
+
+    net = case33bw()
+    if table == "shunt":
+        pp.create_shunt(net, bus=5, q_mvar=0.1)
+    else:
+        pp.create_impedance(net, from_bus=3, to_bus=20, rft_pu=0.01, xft_pu=0.01, sn_mva=1.0)
+    with pytest.raises(ValueError, match=f"1 in-service {table} element"):
+        RadialNetwork.from_pandapower(net)
+    net[table]["in_service"] = False
+    RadialNetwork.from_pandapower(net)  # out of service: dropped, as every other element
 
 
 def test_simbench_with_parallel_transformers_is_refused_unless_radialised():

@@ -48,5 +48,7 @@ def test_cli_n_envs_flag():
 
     config = _config(_parser().parse_args(["train", "--algo", "sac", "--n-envs", "8"]))
     assert config.train.n_envs == 8
-    with pytest.raises(ValueError, match=r"train.episodes \(200\) must be a multiple of train.n_envs \(16\)"):
+    with pytest.raises(ValueError, match=r"train.episodes \(200\) must be a multiple of train.n_envs \(16\).*"
+                                         r"use episodes 192 or 208"):
         _config(_parser().parse_args(["train", "--n-envs", "16"]))
+    assert _config(_parser().parse_args(["train", "--n-envs", "16", "--episodes", "208"])).train.episodes == 208

@@ -100,8 +100,10 @@ class RadialNetwork:
         ratio in :attr:`v_noload_pu`).
 
         Raises:
-            ValueError: several or no external grids, a loop (naming the element closing it)
-                or a bus not connected to the external grid (naming it), 3-winding transformers.
+            ValueError: several or no external grids, a loop (naming the element closing it and
+                the loop's buses and branches) or a bus not connected to the external grid (naming
+                it and the buses of its island), 3-winding transformers, elements evsafe does not
+                model (:func:`radial_net`).
         """
         net, source_bus = radial_net(net)
         n_bus = len(net.bus)
@@ -116,7 +118,7 @@ class RadialNetwork:
             z_base = vn_kv[int(ln.from_bus)] ** 2 / sn_mva
             r = ln.r_ohm_per_km * ln.length_km / ln.parallel / z_base
             x = ln.x_ohm_per_km * ln.length_km / ln.parallel / z_base
-            branches.append((int(ln.from_bus), int(ln.to_bus), r, x, 1.0, f"line {idx} ({ln.get('name', '')})"))
+            branches.append((int(ln.from_bus), int(ln.to_bus), r, x, 1.0, _label("line", idx, ln)))
             shift.append(0.0)
         for idx, tr in net.trafo.iterrows():
             hv, lv = int(tr.hv_bus), int(tr.lv_bus)
@@ -134,7 +136,7 @@ class RadialNetwork:
                 else:
                     vn_hv *= k
             ratio = (vn_hv / vn_kv[hv]) / (vn_lv / vn_kv[lv])  # v_lv = v_hv / ratio at no load
-            branches.append((hv, lv, r, x, ratio, f"trafo {idx} ({tr.get('name', '')})"))
+            branches.append((hv, lv, r, x, ratio, _label("trafo", idx, tr)))
             sh = tr.get("shift_degree", 0.0)
             shift.append(float(sh) if sh is not None and np.isfinite(sh) else 0.0)
         # union-find in element order: the first branch joining two connected buses closes a loop
@@ -150,9 +152,12 @@ class RadialNetwork:
         for k, (a, b, *_rest) in enumerate(branches):
             ra, rb = find(a), find(b)
             if ra == rb:
+                buses, via = _tree_path(adjacency, branches, b, a)  # b ... a, then branch k closes it
+                loop = " - ".join(str(source_bus[v]) for v in (*buses, b))
                 raise ValueError(
                     f"RadialNetwork: the net is meshed: {branches[k][5]} between buses "
-                    f"{source_bus[a]} and {source_bus[b]} closes a loop"
+                    f"{source_bus[a]} and {source_bus[b]} closes a loop: buses {loop} "
+                    f"(pandapower indices), through {', '.join(branches[j][5] for j in (*via, k))}"
                 )
             root[ra] = rb
             adjacency[a].append(k)
@@ -175,10 +180,13 @@ class RadialNetwork:
                     angle[child] = angle[bus] - shift[k] if a == bus else angle[bus] + shift[k]
                     order.append(child)
         if not seen.all():
-            island = np.flatnonzero(~seen)
+            unreached = np.flatnonzero(~seen)
+            island = _component(adjacency, branches, int(unreached[0]))
+            shown = ", ".join(str(source_bus[v]) for v in island[:20]) + (", ..." if len(island) > 20 else "")
             raise ValueError(
-                f"RadialNetwork: the net is disconnected: bus {source_bus[island[0]]} (and "
-                f"{len(island) - 1} more) is not connected to the external grid"
+                f"RadialNetwork: the net is disconnected: bus {source_bus[unreached[0]]} is not connected "
+                f"to the external grid; its island has {len(island)} bus(es): {shown} (pandapower indices); "
+                f"{len(unreached)} bus(es) are unreached in all"
             )
         loads = net.load
         scale = loads.scaling.to_numpy(dtype=float)
@@ -308,6 +316,53 @@ def base_load_kw(network: RadialNetwork, scenario: Scenario, base_load: str = "m
     return p * level[:, None], q * level[:, None]
 
 
+def _label(kind: str, idx, row) -> str:
+    """``"line 7 (name)"`` for error messages (``"line 7"`` where the element has no name)."""
+    name = row.get("name")
+    return f"{kind} {idx}" + (f" ({name})" if isinstance(name, str) and name else "")
+
+
+def _tree_path(adjacency: list[list[int]], branches: list[tuple], start: int, goal: int) -> tuple[list[int], list[int]]:
+    """The buses ``start ... goal`` and the branches between them on the (loop-free) graph
+    ``adjacency`` (branch indices per bus into ``branches``: ``(from, to, ...)``)."""
+    previous: dict[int, tuple[int, int]] = {start: (-1, -1)}
+    queue = [start]
+    for bus in queue:
+        if bus == goal:
+            break
+        for k in adjacency[bus]:
+            a, b = branches[k][0], branches[k][1]
+            other = b if a == bus else a
+            if other not in previous:
+                previous[other] = (bus, k)
+                queue.append(other)
+    buses, via, bus = [goal], [], goal
+    while previous[bus][0] != -1:
+        bus, k = previous[bus]
+        buses.append(bus)
+        via.append(k)
+    return buses[::-1], via[::-1]
+
+
+def _component(adjacency: list[list[int]], branches: list[tuple], start: int) -> list[int]:
+    """The buses connected to ``start`` on ``adjacency``, ascending."""
+    seen, queue = {start}, [start]
+    for bus in queue:
+        for k in adjacency[bus]:
+            a, b = branches[k][0], branches[k][1]
+            other = b if a == bus else a
+            if other not in seen:
+                seen.add(other)
+                queue.append(other)
+    return sorted(seen)
+
+
+#: pandapower element tables that RadialNetwork does not model: refused when they hold an
+#: in-service element (their power or branch would be missing from LinDistFlow and differ in AC)
+UNSUPPORTED_TABLES = ("impedance", "dcline", "shunt", "ward", "xward", "tcsc", "svc", "ssc", "vsc", "motor",
+                      "asymmetric_load", "asymmetric_sgen")
+
+
 def per_bus_load_net(network: RadialNetwork) -> pp.pandapowerNet:
     """A copy of ``network.net`` whose loads are replaced by exactly one load per non-slack bus
     (load ``k`` sits on bus ``network.non_slack_buses()[k]``), all at 0 MW / 0 Mvar.
@@ -343,7 +398,9 @@ def radial_net(net: pp.pandapowerNet) -> tuple[pp.pandapowerNet, np.ndarray]:
     * buses are renumbered ``0 .. n_bus-1`` in their original order.
 
     Raises:
-        ValueError: not exactly one in-service external grid, or 3-winding transformers.
+        ValueError: not exactly one in-service external grid, 3-winding transformers, or an
+            in-service element of a table evsafe does not model (:data:`UNSUPPORTED_TABLES`:
+            impedances, DC lines, shunts, wards, FACTS devices, motors, asymmetric loads / sgens).
     """
     import pandapower.toolbox as tb
 
@@ -353,6 +410,14 @@ def radial_net(net: pp.pandapowerNet) -> tuple[pp.pandapowerNet, np.ndarray]:
         raise ValueError(f"RadialNetwork: expected one in-service ext_grid, found {len(eg)}")
     if len(net.trafo3w) and net.trafo3w.in_service.any():
         raise ValueError("RadialNetwork: 3-winding transformers are not supported")
+    for table in UNSUPPORTED_TABLES:
+        df = net[table] if table in net else None
+        if df is not None and len(df):
+            active = df.index[df.in_service.astype(bool)] if "in_service" in df else df.index
+            if len(active):
+                raise ValueError(f"RadialNetwork: the net has {len(active)} in-service {table} element(s) "
+                                 f"(first: index {active[0]}), which evsafe does not model; take them out of "
+                                 f"service or remove them")
     for table in ("sgen", "gen", "storage", "ext_grid", "load", "line", "trafo", "shunt", "ward", "xward"):
         df = net[table]
         if len(df) and "in_service" in df:

@@ -359,8 +359,11 @@ class ExperimentConfig:
         if self.train.timesteps is None and self.train.episodes <= 0:
             raise ValueError("train.episodes must be > 0 when train.timesteps is not set")
         if self.train.timesteps is None and self.train.episodes % self.train.n_envs:
-            raise ValueError(f"train.episodes ({self.train.episodes}) must be a multiple of train.n_envs "
-                             f"({self.train.n_envs}): every env copy plays whole days")
+            n, episodes = self.train.n_envs, self.train.episodes
+            near = [v for v in (episodes // n * n, (episodes // n + 1) * n) if v > 0]
+            raise ValueError(f"train.episodes ({episodes}) must be a multiple of train.n_envs "
+                             f"({n}): every env copy plays whole days; use episodes "
+                             f"{' or '.join(map(str, near))} (--episodes), or set train.timesteps (--timesteps)")
         for algo, params in self.algos.items():
             validate_algo_params(algo, params, where=f"algos.{algo}")
             if algo == "sacl":
