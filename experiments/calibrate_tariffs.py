@@ -13,7 +13,10 @@ tariff, every other input the preset's (stations, sessions, PV, base load, whole
   the mean wholesale price of the train days per time of day, plus a network-and-retail adder;
 * ``wholesale_pass_through``: each day's own wholesale price plus the adder (a dynamic retail
   plan). evsafe's MPC and observation assume a buy tariff known in advance, so this one is a
-  reference only.
+  reference only;
+* ``wholesale_pass_through_floored``: the same with the wholesale part floored at 0 AUD/kWh (a
+  plan that never pays its customers to consume: no negative buy price, so the LP has no reason
+  to burn energy in simultaneous charging and discharging).
 
 For each it solves the AC-safe oracle and ``oracle(voltage_limits=False)`` per day and prints
 their costs, the price of safety (AC-safe / floor - 1) and the floor's AC violations. Runtime:
@@ -21,7 +24,7 @@ about 75 s per tariff for 4 days on a free core (measured 72-78 s; the AC-safe o
 
 Usage::
 
-    python experiments/calibrate_tariffs.py [--days 0 5 10 20] [--adder 0.12] [--out results/calibration]
+    python experiments/calibrate_tariffs.py [--days 0 5 10 20] [--adder 0.12] [--tariffs NAME ...] [--out results/calibration]
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ def tariffs(base: ScenarioSet, adder: float) -> dict[str, ScenarioSet]:
         "solar_soak": with_buy(base, lambda s: SOLAR_SOAK.buy_aud_per_kwh(dt_h)),
         "fixed_wholesale_shape": with_buy(base, lambda s: mean_sell + adder),
         "wholesale_pass_through": with_buy(base, lambda s: s.sell_aud_per_kwh + adder),
+        "wholesale_pass_through_floored": with_buy(base, lambda s: np.maximum(s.sell_aud_per_kwh, 0.0) + adder),
     }
 
 
@@ -73,6 +77,7 @@ def main() -> None:
     parser.add_argument("--adder", type=float, default=0.12,
                         help="network and retail charge added to the wholesale price, AUD/kWh (an assumption)")
     parser.add_argument("--out", type=Path, default=None, help="write price_of_safety_tariffs.csv here")
+    parser.add_argument("--tariffs", nargs="+", default=None, help="only these tariffs (default: all)")
     args = parser.parse_args()
     config = ExperimentConfig()
     base = ScenarioSet.default(seed=0, preset="stressed")
@@ -80,6 +85,8 @@ def main() -> None:
 
     rows = []
     for name, scenarios in tariffs(base, args.adder).items():
+        if args.tariffs is not None and name not in args.tariffs:
+            continue
         env = EVChargingGridEnv(config=reference_env_config(config), scenarios=scenarios)
         start = time.perf_counter()
         floor = evaluate(oracle(voltage_limits=False), env=env, split="train", days=args.days).totals
