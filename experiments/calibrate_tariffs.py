@@ -24,7 +24,8 @@ about 75 s per tariff for 4 days on a free core (measured 72-78 s; the AC-safe o
 
 Usage::
 
-    python experiments/calibrate_tariffs.py [--days 0 5 10 20] [--adder 0.12] [--tariffs NAME ...] [--out results/calibration]
+    python experiments/calibrate_tariffs.py [--days 0 5 10 20] [--adder 0.12] [--tariffs NAME ...]
+                                            [--residential-chargers N] [--out results/calibration]
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import pandas as pd
 
 from evsafe.baselines import oracle
 from evsafe.data import ScenarioSet
+from evsafe.data.presets import get_preset
 from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh
 from evsafe.evaluation import evaluate
 from evsafe.training.builders import reference_env_config
@@ -78,16 +80,24 @@ def main() -> None:
                         help="network and retail charge added to the wholesale price, AUD/kWh (an assumption)")
     parser.add_argument("--out", type=Path, default=None, help="write price_of_safety_tariffs.csv here")
     parser.add_argument("--tariffs", nargs="+", default=None, help="only these tariffs (default: all)")
+    parser.add_argument("--residential-chargers", type=int, default=None,
+                        help="chargers per residential station (default: the preset's 40)")
     args = parser.parse_args()
     config = ExperimentConfig()
-    base = ScenarioSet.default(seed=0, preset="stressed")
+    stations = get_preset("stressed").stations
+    if args.residential_chargers is not None:
+        if args.residential_chargers < 1:
+            raise ValueError(f"--residential-chargers must be >= 1, got {args.residential_chargers}")
+        stations = tuple(dataclasses.replace(st, n_chargers=args.residential_chargers)
+                         if st.session_profile == "residential" else st for st in stations)
+    base = ScenarioSet.default(seed=0, preset="stressed", stations=stations)
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
     rows = []
     for name, scenarios in tariffs(base, args.adder).items():
         if args.tariffs is not None and name not in args.tariffs:
             continue
-        env = EVChargingGridEnv(config=reference_env_config(config), scenarios=scenarios)
+        env = EVChargingGridEnv(config=reference_env_config(config, stations=stations), scenarios=scenarios)
         start = time.perf_counter()
         floor = evaluate(oracle(voltage_limits=False), env=env, split="train", days=args.days).totals
         safe = evaluate(oracle(), env=env, split="train", days=args.days).totals
