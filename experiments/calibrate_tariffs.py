@@ -20,7 +20,7 @@ tariff, every other input the preset's (stations, sessions, PV, base load, whole
 
 For each it solves the AC-safe oracle and ``oracle(voltage_limits=False)`` per day and prints
 their costs, the price of safety (AC-safe / floor - 1) and the floor's AC violations. Runtime:
-about 75 s per tariff for 4 days on a free core (measured 72-78 s; the AC-safe oracle dominates).
+about 75 s per tariff for 4 days on a free core (measured 72-78 s; the AC-safe oracle dominates; 16-54 s on 2026-12-15). Each row also gives uncontrolled charging's AC violations per day.
 
 Usage::
 
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from evsafe.baselines import oracle
+from evsafe.baselines import oracle, uncontrolled
 from evsafe.data import ScenarioSet
 from evsafe.data.presets import get_preset
 from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh
@@ -101,13 +101,17 @@ def main() -> None:
         start = time.perf_counter()
         floor = evaluate(oracle(voltage_limits=False), env=env, split="train", days=args.days).totals
         safe = evaluate(oracle(), env=env, split="train", days=args.days).totals
+        wall_s = time.perf_counter() - start
+        unc = evaluate(uncontrolled(), env=env, split="train", days=args.days).totals
         row = {"tariff": name, "days": len(args.days), "oracle_aud": safe["cost_aud"], "floor_aud": floor["cost_aud"],
                "price_of_safety_pct": 100.0 * (safe["cost_aud"] / floor["cost_aud"] - 1.0),
-               "floor_vvn_ac": floor["vvn"], "oracle_vvn_ac": safe["vvn"], "wall_s": time.perf_counter() - start}
+               "floor_vvn_ac": floor["vvn"], "oracle_vvn_ac": safe["vvn"],
+               "uncontrolled_vvn_ac_per_day": unc["vvn"] / len(args.days), "wall_s": wall_s}
         rows.append(row)
         print(f"{name:>24}: AC-safe oracle {row['oracle_aud']:9.2f} AUD, floor {row['floor_aud']:9.2f} AUD, "
               f"price of safety {row['price_of_safety_pct']:6.3f} %, floor AC VVN {row['floor_vvn_ac']:.0f}, "
-              f"oracle AC VVN {row['oracle_vvn_ac']:.0f} ({row['wall_s']:.0f} s)", flush=True)
+              f"oracle AC VVN {row['oracle_vvn_ac']:.0f}, uncontrolled AC VVN per day "
+              f"{row['uncontrolled_vvn_ac_per_day']:.1f} ({row['wall_s']:.0f} s)", flush=True)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(rows).to_csv(args.out / "price_of_safety_tariffs.csv", index=False)
