@@ -181,7 +181,7 @@ class RadialNetwork:
                     order.append(child)
         if not seen.all():
             unreached = np.flatnonzero(~seen)
-            island = _component(adjacency, branches, int(unreached[0]))
+            island = sorted(_reach(adjacency, branches, int(unreached[0])))
             shown = ", ".join(str(source_bus[v]) for v in island[:20]) + (", ..." if len(island) > 20 else "")
             raise ValueError(
                 f"RadialNetwork: the net is disconnected: bus {source_bus[unreached[0]]} is not connected "
@@ -322,39 +322,32 @@ def _label(kind: str, idx, row) -> str:
     return f"{kind} {idx}" + (f" ({name})" if isinstance(name, str) and name else "")
 
 
-def _tree_path(adjacency: list[list[int]], branches: list[tuple], start: int, goal: int) -> tuple[list[int], list[int]]:
-    """The buses ``start ... goal`` and the branches between them on the (loop-free) graph
-    ``adjacency`` (branch indices per bus into ``branches``: ``(from, to, ...)``)."""
+def _reach(adjacency: list[list[int]], branches: list[tuple], start: int) -> dict[int, tuple[int, int]]:
+    """Breadth-first search from ``start`` on ``adjacency`` (branch indices per bus into
+    ``branches``: ``(from, to, ...)``): every bus reached, with the bus and branch it was reached
+    from (``(-1, -1)`` for ``start``)."""
     previous: dict[int, tuple[int, int]] = {start: (-1, -1)}
     queue = [start]
     for bus in queue:
-        if bus == goal:
-            break
         for k in adjacency[bus]:
             a, b = branches[k][0], branches[k][1]
             other = b if a == bus else a
             if other not in previous:
                 previous[other] = (bus, k)
                 queue.append(other)
+    return previous
+
+
+def _tree_path(adjacency: list[list[int]], branches: list[tuple], start: int, goal: int) -> tuple[list[int], list[int]]:
+    """The buses ``start ... goal`` and the branches between them on the (loop-free) graph
+    ``adjacency`` (as :func:`_reach`)."""
+    previous = _reach(adjacency, branches, start)
     buses, via, bus = [goal], [], goal
     while previous[bus][0] != -1:
         bus, k = previous[bus]
         buses.append(bus)
         via.append(k)
     return buses[::-1], via[::-1]
-
-
-def _component(adjacency: list[list[int]], branches: list[tuple], start: int) -> list[int]:
-    """The buses connected to ``start`` on ``adjacency``, ascending."""
-    seen, queue = {start}, [start]
-    for bus in queue:
-        for k in adjacency[bus]:
-            a, b = branches[k][0], branches[k][1]
-            other = b if a == bus else a
-            if other not in seen:
-                seen.add(other)
-                queue.append(other)
-    return sorted(seen)
 
 
 #: pandapower element tables that RadialNetwork does not model: refused when they hold an
