@@ -82,14 +82,18 @@ def main() -> None:
     parser.add_argument("--tariffs", nargs="+", default=None, help="only these tariffs (default: all)")
     parser.add_argument("--residential-chargers", type=int, default=None,
                         help="chargers per residential station (default: the preset's 40)")
+    parser.add_argument("--workplace-chargers", type=int, default=None,
+                        help="chargers per workplace station (default: the preset's 40)")
     args = parser.parse_args()
     config = ExperimentConfig()
     stations = get_preset("stressed").stations
-    if args.residential_chargers is not None:
-        if args.residential_chargers < 1:
-            raise ValueError(f"--residential-chargers must be >= 1, got {args.residential_chargers}")
-        stations = tuple(dataclasses.replace(st, n_chargers=args.residential_chargers)
-                         if st.session_profile == "residential" else st for st in stations)
+    for profile, n in (("residential", args.residential_chargers), ("workplace", args.workplace_chargers)):
+        if n is None:
+            continue
+        if n < 1:
+            raise ValueError(f"--{profile}-chargers must be >= 1, got {n}")
+        stations = tuple(dataclasses.replace(st, n_chargers=n) if st.session_profile == profile else st
+                         for st in stations)
     base = ScenarioSet.default(seed=0, preset="stressed", stations=stations)
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 

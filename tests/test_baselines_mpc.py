@@ -7,6 +7,8 @@ whose train days differ from the test day, so the train-mean forecaster cannot r
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -220,3 +222,42 @@ def test_bad_arguments_and_forecasts_are_named():
     with pytest.raises(ValueError, match="mpc: needs an env with action_mode='power'"):
         evaluate(mpc(), env=deadline_env)
 
+
+
+# ----------------------------------------------------------------- a spot pass-through buy tariff
+SPOT_ADDER = 0.12  # AUD/kWh, SpotPassThroughTariff's default
+
+
+def spot(scenario: Scenario, forecast: np.ndarray) -> Scenario:
+    """``scenario`` under a spot pass-through tariff: buy = sell + adder, with ``forecast`` as the
+    buy price known in advance."""
+    buy = scenario.sell_aud_per_kwh + SPOT_ADDER
+    return Scenario(scenario.name, DT, buy, scenario.sell_aud_per_kwh, 0.5 * (buy + scenario.sell_aud_per_kwh),
+                    scenario.pv_kw, scenario.base_load_multiplier, scenario.sessions, scenario.turned_away,
+                    buy_forecast_aud_per_kwh=forecast)
+
+
+SPOT_FORECAST = np.mean([d.sell_aud_per_kwh for d in TRAIN], axis=0) + SPOT_ADDER
+SPOT_TRAIN = tuple(spot(d, SPOT_FORECAST) for d in TRAIN)
+
+
+def test_mpc_under_a_spot_tariff_uses_no_future_buy_price():
+    # under a spot tariff the buy price is not published: changing it after step t (with the sell
+    # price, PV, load and later EVs) must leave the actions up to t unchanged
+    last = 10
+    original = spot(day("test", TEST_ROWS, sell=-0.04 + 0.2 * np.sin(HOURS / 3.0)), SPOT_FORECAST)
+    changed = spot(changed_after(original, last), SPOT_FORECAST)
+    buy = np.where(HOURS > last, 0.6, changed.buy_aud_per_kwh)  # every later step expensive
+    changed = Scenario(changed.name, DT, buy, changed.sell_aud_per_kwh, 0.5 * (buy + changed.sell_aud_per_kwh),
+                       changed.pv_kw, changed.base_load_multiplier, changed.sessions, changed.turned_away,
+                       buy_forecast_aud_per_kwh=SPOT_FORECAST)
+    a = actions_up_to(mpc(), env_with(original, train=SPOT_TRAIN), last)
+    b = actions_up_to(mpc(), env_with(changed, train=SPOT_TRAIN), last)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a[:, :4]).max() > 0.1
+    # and the check sees foresight: an MPC that plans with the day's own buy price (its forecast
+    # set to the true price) acts differently
+    a_fore = actions_up_to(mpc(), env_with(spot(original, original.buy_aud_per_kwh), train=SPOT_TRAIN), last)
+    b_fore = actions_up_to(mpc(), env_with(dataclasses.replace(changed, buy_forecast_aud_per_kwh=changed.buy_aud_per_kwh),
+                                           train=SPOT_TRAIN), last)
+    assert not np.array_equal(a_fore, b_fore)

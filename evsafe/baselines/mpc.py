@@ -4,7 +4,9 @@ At step ``t`` :class:`MPCPolicy` builds a *receding day* (:func:`receding_scenar
 :class:`~evsafe.data.Scenario` of the steps ``t .. t + n - 1`` (``n``: to the end of the day, or
 ``horizon_steps``) whose
 
-* buy price is the TOU tariff (published in advance, so known for every step);
+* buy price is the day's at step ``t`` (observed) and, after it, what is known in advance
+  (``Scenario.buy_ahead_aud_per_kwh``: the TOU tariff itself, published for every step; for a
+  spot pass-through tariff its forecast), unless the forecaster gives a buy price;
 * sell price, PV per station and base-load multiplier are a :class:`Forecaster`'s, except at step
   ``t`` itself, where the sell price and PV are the day's (the env's observation of step ``t``
   shows both); the base-load multiplier is forecast at every step, ``t`` included (no observation
@@ -80,11 +82,14 @@ class Forecast(NamedTuple):
         sell_aud_per_kwh: wholesale sell price, AUD/kWh, shape ``(n,)``.
         pv_kw: PV generation per station, kW, shape ``(n, n_stations)``.
         base_load_multiplier: base-load multiplier (dimensionless), shape ``(n,)``.
+        buy_aud_per_kwh: buy price, AUD/kWh, shape ``(n,)``, or ``None``: the buy price known in
+            advance (``Scenario.buy_ahead_aud_per_kwh``).
     """
 
     sell_aud_per_kwh: np.ndarray
     pv_kw: np.ndarray
     base_load_multiplier: np.ndarray
+    buy_aud_per_kwh: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -178,23 +183,25 @@ class PersistenceForecaster:
             prev = self.base(env, start - 1, 1).base_load_multiplier[0]
             dev = sc.base_load_multiplier[start - 1] - prev
             mult = np.maximum(mult + dev * 0.5 ** ((k + 1) * dt / self.half_life_h), 0.0)
-        return Forecast(sell, pv, mult)
+        return Forecast(sell, pv, mult, fc.buy_aud_per_kwh)
 
 
 class PerfectForecaster:
-    """The day's true sell price, PV and base load (perfect foresight). Test / diagnostic use only."""
+    """The day's true sell and buy prices, PV and base load (perfect foresight). Test / diagnostic use only."""
 
     def __call__(self, env: Any, start: int, n: int) -> Forecast:
         sc = env.scenario
         sl = slice(start, start + n)
-        return Forecast(sc.sell_aud_per_kwh[sl].copy(), sc.pv_kw[sl].copy(), sc.base_load_multiplier[sl].copy())
+        return Forecast(sc.sell_aud_per_kwh[sl].copy(), sc.pv_kw[sl].copy(), sc.base_load_multiplier[sl].copy(),
+                        sc.buy_aud_per_kwh[sl].copy())
 
 
 def receding_scenario(env: Any, t: int, n: int, forecast: Forecast) -> Scenario:
     """The LP's day at step ``t``: steps ``t .. t + n - 1`` as steps ``0 .. n - 1`` (see the module docstring).
 
-    Reads, of the day ``env`` has loaded, only: the TOU buy price of those steps (known tariff),
-    the sell price and PV of step ``t`` (observed), and the EVs connected at step ``t`` (their
+    Reads, of the day ``env`` has loaded, only: the buy price of step ``t`` and what is known in
+    advance of the later ones (``Scenario.buy_ahead_aud_per_kwh``; the forecaster's buy price
+    where it gives one), the sell price and PV of step ``t`` (observed), and the EVs connected at step ``t`` (their
     current energy ``env.energy_kwh``, declared departure, target and battery limits). An EV that
     leaves after the horizon (``d > t + n``) leaves at its end in the receding day, with the target
     lowered by what full-power charging can still add after it:
@@ -212,7 +219,9 @@ def receding_scenario(env: Any, t: int, n: int, forecast: Forecast) -> Scenario:
     pv = np.array(forecast.pv_kw, dtype=float)
     sell[0] = sc.sell_aud_per_kwh[t]  # observed at step t (the observation shows it)
     pv[0] = sc.pv_kw[t]
-    buy = np.array(sc.buy_aud_per_kwh[t:t + n], dtype=float)  # the published TOU tariff
+    ahead = sc.buy_ahead_aud_per_kwh[t:t + n] if forecast.buy_aud_per_kwh is None else forecast.buy_aud_per_kwh
+    buy = np.array(ahead, dtype=float)  # the published TOU tariff, or a spot tariff's forecast
+    buy[0] = sc.buy_aud_per_kwh[t]  # observed at step t
     chargers = np.flatnonzero(sch.session[t] >= 0)
     station = layout.station[chargers]
     departure_rel = sch.departure_step[t, chargers].astype(np.int64) - t

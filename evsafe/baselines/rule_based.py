@@ -5,14 +5,17 @@ Per charger with an EV, every step, in this order:
 1. **Must charge.** The power the EV needs now so that charging at full power in every
    remaining step still meets its target: ``p_must = max(0, need - (L - 1) P^ch eta^ch dt) / (eta^ch dt)``
    with ``need = E^dem - E`` (kWh) and ``L`` the steps left before it leaves.
-2. **Cheap or free energy.** Full power whenever the retail price is below its daily
-   maximum (off-peak and shoulder hours), and at least the EV's share of its station's PV
-   (shared among the station's EVs that still need energy) at any time.
-3. **V2G at the peak.** When the retail price is at its daily maximum, an EV that can still
+2. **Cheap or free energy.** Full power outside the price peak (off-peak and shoulder hours),
+   and at least the EV's share of its station's PV (shared among the station's EVs that still
+   need energy) at any time. The peak is every step whose buy price known in advance
+   (``Scenario.buy_ahead_aud_per_kwh``) lies in the upper half of that day's range and is not
+   its minimum: under the TOU tariff exactly the peak-rate hours; under a spot tariff the
+   steps where its forecast is high.
+3. **V2G at the peak.** At a peak step, an EV that can still
    meet its demand after discharging a full step (``need + P^disch dt / eta^disch <=
    (L - 1) P^ch eta^ch dt``) discharges, but only to cover its station's own import (the other
    EVs' charging not covered by PV: never exporting at the wholesale price) and only when the
-   round trip pays: ``kappa^buy_t > min(kappa^buy before it leaves) / (eta^ch eta^disch)`` plus
+   round trip pays: ``kappa^buy_t > min(kappa^buy known in advance before it leaves) / (eta^ch eta^disch)`` plus
    the degradation of the energy cycled (eq. 6, both directions).
 4. **Voltage back-off.** When the station bus voltage of the previous step is below
    ``V_lower + margin_pu`` the charging power is cut to ``p_must`` (no optional charging);
@@ -50,9 +53,9 @@ class RuleBasedPolicy:
         layout = env.layout
         self._station, self._bus = layout.station, layout.bus
         self._charge_kw, self._discharge_kw = layout.charge_kw, layout.discharge_kw
-        buy = env.scenario.buy_aud_per_kwh
-        self._peak = np.isclose(buy, buy.max()) & ~np.isclose(buy, buy.min())
-        # cheapest retail price from each step to the end of the day (for the V2G round trip)
+        buy = env.scenario.buy_ahead_aud_per_kwh  # the tariff, or a spot tariff's forecast
+        self._peak = (buy >= 0.5 * (buy.max() + buy.min())) & ~np.isclose(buy, buy.min())
+        # cheapest retail price known in advance from each step to the end of the day (V2G round trip)
         self._min_buy_after = np.minimum.accumulate(buy[::-1])[::-1]
         cfg = env.config
         self._kappa, self._cycles = cfg.kappa_batt, cfg.cycle_life

@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from evsafe.data.simbench_profiles import DEFAULT_PEAK_LOAD_MULTIPLIER
+from evsafe.data.tariffs import BuyTariff, SpotPassThroughTariff, TOUTariff
 from evsafe.grid.stations import PAPER_STATIONS, StationSpec
 
 
@@ -48,12 +49,14 @@ class ScenarioPreset:
         peak_load_multiplier: base-load multiplier at each day's peak quarter-hour (daily
             normalisation, :func:`~evsafe.data.simbench_profiles.base_load_multiplier`).
         description: one line for reports.
+        tariff: the buy tariff (:data:`~evsafe.data.tariffs.BuyTariff`); default the TOU tariff.
     """
 
     name: str
     stations: tuple[StationSpec, ...]
     peak_load_multiplier: float
     description: str
+    tariff: BuyTariff = TOUTariff()
 
 
 def _stressed_stations() -> tuple[StationSpec, ...]:
@@ -75,6 +78,11 @@ PRESETS: dict[str, ScenarioPreset] = {
         "stressed", _stressed_stations(), DEFAULT_PEAK_LOAD_MULTIPLIER,
         "stations at the weak feeder ends: workplace at buses 16, 31 and residential at 17, 32, "
         "40 x 22 kW V2G chargers, 104 kWp PV each",
+    ),
+    "stressed_spot": ScenarioPreset(
+        "stressed_spot", _stressed_stations(), DEFAULT_PEAK_LOAD_MULTIPLIER,
+        "the stressed layout under a spot pass-through buy tariff (wholesale + 0.12 AUD/kWh)",
+        SpotPassThroughTariff(adder_aud_per_kwh=0.12),
     ),
 }
 #: Names :func:`get_preset` accepts.

@@ -123,7 +123,8 @@ class Scenario:
     Attributes:
         name: identifier, e.g. the calendar date ``"2020-01-06"`` or ``"synthetic-017"``.
         dt_h: step length, hours.
-        buy_aud_per_kwh: retail time-of-use buy price ``kappa^buy``, shape ``(n_steps,)``, AUD/kWh.
+        buy_aud_per_kwh: retail buy price ``kappa^buy``, shape ``(n_steps,)``, AUD/kWh (the TOU
+            tariff, or the day's wholesale price plus an adder, ``evsafe.data.tariffs``).
         sell_aud_per_kwh: wholesale sell price ``kappa^sell``, shape ``(n_steps,)``, AUD/kWh
             (may be negative: real wholesale prices are).
         trade_aud_per_kwh: inter-station trading price = midpoint of buy and sell,
@@ -138,6 +139,12 @@ class Scenario:
             ``base_load_multiplier`` was made from, or ``None`` (a day not drawn from SimBench);
             a network's own load profiles are read on this day (``base_load: network``,
             docs/networks.md). ``ScenarioSet.default`` and ``from_files`` set it.
+        buy_forecast_aud_per_kwh: what a controller knows of the buy price before the day,
+            shape ``(n_steps,)``, AUD/kWh, or ``None``: the tariff is published in advance and
+            ``buy_aud_per_kwh`` itself is known (the TOU tariff). For a spot pass-through tariff
+            the embedded default sets the train days' mean buy price per step. Observations
+            (the extended observation's look-ahead), the MPC and the rule read future buy
+            prices from :attr:`buy_ahead_aud_per_kwh`; the current step's price is observed.
     """
 
     name: str
@@ -151,6 +158,7 @@ class Scenario:
     turned_away: EVSessions
     weekday: int = 0
     simbench_day: int | None = None
+    buy_forecast_aud_per_kwh: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         day = self.simbench_day
@@ -171,6 +179,12 @@ class Scenario:
         for name in ("sell_aud_per_kwh", "trade_aud_per_kwh", "base_load_multiplier"):
             if getattr(self, name).shape[0] != n:
                 raise ValueError(f"Scenario {self.name!r}: {name} must have {n} steps like buy_aud_per_kwh")
+        if self.buy_forecast_aud_per_kwh is not None:
+            forecast = _frozen(self.buy_forecast_aud_per_kwh, np.float64)
+            if forecast.shape != (n,) or not np.all(np.isfinite(forecast)):
+                raise ValueError(f"Scenario {self.name!r}: buy_forecast_aud_per_kwh must be None or {n} finite "
+                                 f"values, got shape {forecast.shape}")
+            object.__setattr__(self, "buy_forecast_aud_per_kwh", forecast)
         pv = _frozen(self.pv_kw, np.float64)
         if pv.ndim != 2 or pv.shape[0] != n:
             raise ValueError(f"Scenario {self.name!r}: pv_kw must have shape ({n}, n_stations), got {pv.shape}")
@@ -188,6 +202,12 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         return int(self.buy_aud_per_kwh.shape[0])
+
+    @property
+    def buy_ahead_aud_per_kwh(self) -> np.ndarray:
+        """The buy price known before the day, per step, AUD/kWh, shape ``(n_steps,)``:
+        :attr:`buy_forecast_aud_per_kwh`, or :attr:`buy_aud_per_kwh` for a published tariff."""
+        return self.buy_aud_per_kwh if self.buy_forecast_aud_per_kwh is None else self.buy_forecast_aud_per_kwh
 
     @property
     def n_stations(self) -> int:

@@ -6,7 +6,10 @@ days of the SimBench year 2016 drawn with the seed; each day takes its base-load
 multiplier and PV from SimBench (same calendar day), EV sessions from the ACN-fitted
 :class:`~evsafe.data.session_model.SessionModel` (weekday/weekend of that date), the
 sell price from the AEMO-fitted :class:`~evsafe.data.price_model.WholesalePriceModel`,
-the buy price from the TOU tariff and the trade price as their midpoint.
+the buy price from the preset's tariff (the TOU tariff, or for ``stressed_spot`` the day's
+wholesale price plus an adder) and the trade price as their midpoint. Where the tariff is not
+published in advance every day also gets ``buy_forecast_aud_per_kwh``: the mean buy price of the
+set's train days at each step (:func:`with_buy_forecast`).
 
 From files (:meth:`ScenarioSet.from_files`): see its docstring.
 
@@ -17,6 +20,7 @@ days); each split keeps chronological order. Same seed, same scenarios.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,7 +51,7 @@ from evsafe.data.simbench_profiles import (
     simbench_date,
     simbench_day_index,
 )
-from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
+from evsafe.data.tariffs import BuyTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
 from evsafe.grid.stations import StationSpec
 
 #: Default number of days of the embedded default (60 train + 15 test with the default split).
@@ -67,6 +71,16 @@ def _validate(stations: Sequence[StationSpec], dt_h: float, test_fraction: float
     if not (0 <= test_fraction < 1):
         raise ValueError(f"test_fraction must lie in [0, 1), got {test_fraction!r}")
     return stations
+
+
+def with_buy_forecast(scenarios: Sequence[Scenario], train: np.ndarray, tariff: BuyTariff) -> list[Scenario]:
+    """``scenarios`` with ``buy_forecast_aud_per_kwh`` set to the mean buy price of the ``train``
+    days per step, AUD/kWh, when ``tariff`` is not published in advance; unchanged otherwise (the
+    buy price itself is known). Only train days enter the forecast."""
+    if tariff.published_in_advance or len(train) == 0:
+        return list(scenarios)
+    forecast = np.mean([scenarios[i].buy_aud_per_kwh for i in train], axis=0)
+    return [dataclasses.replace(s, buy_forecast_aud_per_kwh=forecast) for s in scenarios]
 
 
 def split_indices(n: int, test_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +169,7 @@ class ScenarioSet:
         preset: str = DEFAULT_PRESET,
         peak_load_multiplier: float | None = None,
         load_normalisation: str = "daily",
-        tariff: TOUTariff | None = None,
+        tariff: BuyTariff | None = None,
         battery: BatteryConfig | None = None,
         session_model: SessionModel | None = None,
         price_model: WholesalePriceModel | None = None,
@@ -177,7 +191,8 @@ class ScenarioSet:
             load_normalisation: ``"daily"`` (each day peaks at ``peak_load_multiplier``) or
                 ``"annual"`` (the SimBench annual peak does), see
                 :func:`~evsafe.data.simbench_profiles.base_load_multiplier`.
-            tariff, battery, session_model, price_model: overrides of the defaults.
+            tariff: buy tariff (:data:`~evsafe.data.tariffs.BuyTariff`); ``None`` = the preset's.
+            battery, session_model, price_model: overrides of the defaults.
         """
         chosen_preset = get_preset(preset)
         stations = _validate(chosen_preset.stations if stations is None else stations, dt_h, test_fraction)
@@ -185,11 +200,10 @@ class ScenarioSet:
             peak_load_multiplier = chosen_preset.peak_load_multiplier
         if not isinstance(n_days, (int, np.integer)) or not 1 <= n_days <= SIMBENCH_DAYS:
             raise ValueError(f"n_days must be an integer in [1, {SIMBENCH_DAYS}], got {n_days!r}")
-        tariff = tariff or TOUTariff()
+        tariff = tariff or chosen_preset.tariff
         battery = battery or BatteryConfig()
         session_model = session_model or SessionModel.default()
         price_model = price_model or WholesalePriceModel.default()
-        buy = tariff.buy_aud_per_kwh(dt_h)
         pv_kwp = np.array([s.pv_kwp for s in stations])
         chosen = np.sort(np.random.default_rng([seed, _DAYS]).choice(SIMBENCH_DAYS, size=n_days, replace=False))
         scenarios = []
@@ -198,6 +212,7 @@ class ScenarioSet:
             date = simbench_date(d)
             rng = np.random.default_rng([seed, _DAY, d])
             sell = resample_price(wholesale_aud_per_kwh(price_model.sample_day(rng)), 1.0, dt_h)
+            buy = tariff.day_buy_aud_per_kwh(dt_h, sell)
             sessions, away = _generated_sessions(session_model, rng, date.weekday(), stations, dt_h, battery)
             scenarios.append(Scenario(
                 name=f"default-{date.isoformat()}", dt_h=dt_h, buy_aud_per_kwh=buy, sell_aud_per_kwh=sell,
@@ -206,11 +221,12 @@ class ScenarioSet:
                 sessions=sessions, turned_away=away, weekday=date.weekday(), simbench_day=d,
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
+        scenarios = with_buy_forecast(scenarios, train, tariff)
         source = (
             f"embedded default, preset {preset!r}, seed {seed}: {n_days} SimBench-2016 days (base load peak multiplier "
             f"{peak_load_multiplier}, {load_normalisation} normalisation; PV), sessions from {session_model.meta.get('source', 'session model')} fit "
             f"{session_model.meta.get('span_local')}, sell price from {price_model.meta.get('source', 'price model')} "
-            f"fit {price_model.meta.get('span_nem_time')}, TOU buy tariff"
+            f"fit {price_model.meta.get('span_nem_time')}, {_tariff_label(tariff)}"
         )
         return cls(tuple(scenarios[i] for i in train), tuple(scenarios[i] for i in test), stations, dt_h, source)
 
@@ -231,7 +247,7 @@ class ScenarioSet:
         preset: str = DEFAULT_PRESET,
         peak_load_multiplier: float | None = None,
         load_normalisation: str = "daily",
-        tariff: TOUTariff | None = None,
+        tariff: BuyTariff | None = None,
         battery: BatteryConfig | None = None,
         session_model: SessionModel | None = None,
         price_model: WholesalePriceModel | None = None,
@@ -270,7 +286,7 @@ class ScenarioSet:
         if sessions is None and prices is None and solar is None:
             raise ValueError("from_files needs at least one of sessions, prices, solar "
                              "(use ScenarioSet.default() for the embedded default)")
-        tariff = tariff or TOUTariff()
+        tariff = tariff or chosen_preset.tariff
         battery = battery or BatteryConfig()
         session_model = session_model or SessionModel.default()
         price_model = price_model or WholesalePriceModel.default()
@@ -329,7 +345,6 @@ class ScenarioSet:
                          + frame["arrival"].dt.second / 3600).to_numpy()
             stay_h = ((frame["departure"] - frame["arrival"]).dt.total_seconds() / 3600).to_numpy()
             demand = frame["kwh_requested"].where(frame["kwh_requested"].notna(), frame["kwh_delivered"]).to_numpy()
-        buy = tariff.buy_aud_per_kwh(dt_h)
         pv_kwp = np.array([s.pv_kwp for s in stations])
         scenarios = []
         for k, day in enumerate(days):
@@ -338,6 +353,7 @@ class ScenarioSet:
             sell = pick(price_days, k, day) if price_days else resample_price(
                 wholesale_aud_per_kwh(price_model.sample_day(rng)), 1.0, dt_h)
             pv = pick(solar_days, k, day)[:, None] * pv_kwp[None, :] if solar_days else pv_kw(sb, dt_h, pv_kwp)
+            buy = tariff.day_buy_aud_per_kwh(dt_h, sell)
             if frame is not None:
                 idx = np.flatnonzero((local_day == day).to_numpy())
                 keep = idx[rng.random(idx.size) < keep_prob]
@@ -354,8 +370,15 @@ class ScenarioSet:
                 sessions=ev, turned_away=away, weekday=day.weekday(), simbench_day=sb,
             ))
         train, test = split_indices(len(scenarios), test_fraction, seed)
+        scenarios = with_buy_forecast(scenarios, train, tariff)
         source = f"from files, preset {preset!r}, seed {seed}, {len(days)} days {days[0]} .. {days[-1]}: " + "; ".join(notes)
         return cls(tuple(scenarios[i] for i in train), tuple(scenarios[i] for i in test), stations, dt_h, source)
+
+
+def _tariff_label(tariff: BuyTariff) -> str:
+    if tariff.published_in_advance:
+        return "TOU buy tariff"
+    return f"spot pass-through buy tariff (wholesale + {tariff.adder_aud_per_kwh} AUD/kWh)"
 
 
 def _at_home(arrival_h: np.ndarray, stay_h: np.ndarray, demand_kwh: np.ndarray, station: np.ndarray,

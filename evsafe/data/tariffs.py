@@ -1,13 +1,20 @@
 """Electricity prices seen by the charging stations (paper section V).
 
-* buy: a retail time-of-use (TOU) tariff, AUD/kWh;
+* buy: a retail time-of-use (TOU) tariff (the paper's), or a dynamic tariff that passes the
+  wholesale price through (:class:`SpotPassThroughTariff`, the ``stressed_spot`` preset), AUD/kWh;
 * sell: the wholesale spot price (AEMO regional reference price), AUD/kWh;
 * trade: the inter-station trading price = midpoint of buy and sell.
+
+A buy tariff is one of :data:`BuyTariff`. Both give a day's buy price per step through
+``day_buy_aud_per_kwh(dt_h, sell_aud_per_kwh)``; ``published_in_advance`` says whether that
+price is known before the day (a TOU tariff is; a spot pass-through is not, and what a
+controller may know of it in advance is a forecast, ``Scenario.buy_forecast_aud_per_kwh``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar, Union
 
 import numpy as np
 
@@ -37,6 +44,9 @@ class TOUTariff:
         peak_windows_h: peak hour ranges.
         shoulder_windows_h: shoulder hour ranges.
     """
+
+    #: the tariff is published: every step's price is known before the day
+    published_in_advance: ClassVar[bool] = True
 
     peak_aud_per_kwh: float = 0.34030
     shoulder_aud_per_kwh: float = 0.23620
@@ -69,6 +79,49 @@ class TOUTariff:
             minute[int(round(a * 60)):int(round(b * 60))] = self.peak_aud_per_kwh
         steps_per_day(dt_h)
         return resample_price(minute, 1.0 / 60.0, dt_h)
+
+    def day_buy_aud_per_kwh(self, dt_h: float, sell_aud_per_kwh: np.ndarray) -> np.ndarray:
+        """The day's buy price per step, AUD/kWh, shape ``(24 / dt_h,)``: the same every day
+        (``sell_aud_per_kwh`` is not used)."""
+        return self.buy_aud_per_kwh(dt_h)
+
+
+@dataclass(frozen=True)
+class SpotPassThroughTariff:
+    """Dynamic retail tariff: each step's wholesale price plus a fixed network-and-retail adder.
+
+    ``kappa^buy_t = kappa^sell_t + adder``, so the buy price follows the spot market step by step
+    and is negative wherever the wholesale price is below ``-adder`` (Australian retail plans
+    that pass the NEM spot price through work this way). Unlike the TOU tariff it is not known
+    before the day: the embedded default gives controllers the train days' mean buy price per
+    step as its forecast (``Scenario.buy_forecast_aud_per_kwh``).
+
+    Attributes:
+        adder_aud_per_kwh: charge added to the wholesale price for network, retail and market
+            costs, AUD/kWh. Default 0.12 AUD/kWh, an assumption (evsafe ships no network tariff
+            to derive it from); docs/calibration.md measures how the price of safety depends on it.
+    """
+
+    published_in_advance: ClassVar[bool] = False
+
+    adder_aud_per_kwh: float = 0.12
+
+    def __post_init__(self) -> None:
+        if isinstance(self.adder_aud_per_kwh, bool) or not np.isfinite(self.adder_aud_per_kwh):
+            raise ValueError(f"SpotPassThroughTariff.adder_aud_per_kwh must be a finite number of AUD/kWh, "
+                             f"got {self.adder_aud_per_kwh!r}")
+
+    def day_buy_aud_per_kwh(self, dt_h: float, sell_aud_per_kwh: np.ndarray) -> np.ndarray:
+        """The day's buy price per step, AUD/kWh: ``sell_aud_per_kwh + adder`` (shape of ``sell``)."""
+        sell = np.asarray(sell_aud_per_kwh, dtype=np.float64)
+        if sell.shape != (steps_per_day(dt_h),):
+            raise ValueError(f"SpotPassThroughTariff: sell_aud_per_kwh must have shape ({steps_per_day(dt_h)},) "
+                             f"for dt_h={dt_h} h, got {sell.shape}")
+        return sell + self.adder_aud_per_kwh
+
+
+#: A buy tariff of the embedded default (``ScenarioSet.default(tariff=...)``, a preset's ``tariff``).
+BuyTariff = Union[TOUTariff, SpotPassThroughTariff]
 
 
 def wholesale_aud_per_kwh(rrp_aud_per_mwh: np.ndarray) -> np.ndarray:

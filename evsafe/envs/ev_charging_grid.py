@@ -83,7 +83,8 @@ ACTION_GRANULARITIES: tuple[str, ...] = ("charger", "station", "fleet")
 TRADING_MODES: tuple[str, ...] = ("agent", "greedy")
 #: Observation layouts (``EVChargingGridConfig.observation``).
 OBSERVATIONS: tuple[str, ...] = ("paper", "extended")
-#: Hours ahead at which the ``"extended"`` observation shows the (known) TOU buy price: every
+#: Hours ahead at which the ``"extended"`` observation shows the buy price known in advance
+#: (``Scenario.buy_ahead_aud_per_kwh``: the TOU tariff, or a spot tariff's forecast): every
 #: hour for the next 8 hours; past the end of the day the last step's price is repeated.
 TOU_LOOKAHEAD_H: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
 
@@ -152,8 +153,10 @@ class EVChargingGridConfig:
             whenever ``buy >= sell`` and trading only loses otherwise.
         observation: ``"paper"`` (the observation of section III, listed in the module
             docstring) or ``"extended"``: the paper's entries followed by per-charger laxity,
-            V2G headroom and price advantage, and the TOU buy price of the next hours (see
-            :data:`TOU_LOOKAHEAD_H`).
+            V2G headroom and price advantage, and the buy price of the next hours known in
+            advance (see :data:`TOU_LOOKAHEAD_H`). Both look-aheads read future steps from
+            ``Scenario.buy_ahead_aud_per_kwh`` (the TOU tariff itself; for a spot tariff its
+            forecast, so the observation never shows a future spot price).
         base_load: where each bus's base load comes from (:data:`evsafe.grid.network.BASE_LOADS`,
             docs/networks.md): ``"mix"``: the network's nominal load x the scenario's
             ``base_load_multiplier[t]`` (the SimBench household/commercial mix on every bus);
@@ -545,6 +548,7 @@ class EVChargingGridEnv(gym.Env):
         self.n_steps = scenario.n_steps
         self._inv_n_steps = 1.0 / self.n_steps
         self._buy = scenario.buy_aud_per_kwh
+        self._buy_ahead = scenario.buy_ahead_aud_per_kwh  # what is known of future buy prices
         self._sell = scenario.sell_aud_per_kwh
         self._trade = scenario.trade_aud_per_kwh
         self._pv = scenario.pv_kw
@@ -586,16 +590,18 @@ class EVChargingGridEnv(gym.Env):
         static[:, sl["time"].start] = np.arange(n + 1) / n
         if self.config.observation == "extended":
             # price advantage: buy price now minus the cheapest buy price before the EV leaves
+            # (now: observed; later steps: as known in advance)
             steps = np.arange(n + 1)
-            window_min = np.full((n + 1, n + 1), np.inf)  # window_min[t, d] = min(buy[t:d])
+            window_min = np.full((n + 1, n + 1), np.inf)  # window_min[t, d] = min(buy[t], ahead[t+1:d])
             for t in range(n):
-                window_min[t, t + 1:] = np.minimum.accumulate(self._buy[t:])
+                window_min[t, t + 1] = self._buy[t]
+                window_min[t, t + 2:] = np.minimum(self._buy[t], np.minimum.accumulate(self._buy_ahead[t + 1:]))
             dep = np.maximum(sch.departure_step.astype(np.int64), steps[:, None] + 1).clip(max=n)
             cheapest = window_min[steps[:, None], dep]
             advantage = np.where(sch.connected > 0, self._buy[te][:, None] - cheapest, 0.0)
             static[:, sl["chargers_extended"].start + 2:sl["chargers_extended"].stop:3] = advantage * scale
             ahead = [np.minimum(np.arange(n + 1) + max(int(round(h / self.dt_h)), 1), n - 1) for h in TOU_LOOKAHEAD_H]
-            static[:, sl["tou_ahead"]] = np.stack([self._buy[k] for k in ahead], axis=1) * scale
+            static[:, sl["tou_ahead"]] = np.stack([self._buy_ahead[k] for k in ahead], axis=1) * scale
             # laxity: steps left minus steps of full-power charging still needed, per day length
             self._steps_left = (sch.departure_step - steps[:, None]) * sch.connected
             self._inv_full_step_kwh = sch.connected / (self._charge_kw * sch.eta_ch * self.dt_h)
