@@ -128,7 +128,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 def _add_preset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=PRESET_NAMES,
-                   help="scenario preset: station layout and base-load level (default: the config's, else stressed)")
+                   help="scenario preset: station layout, base-load level and buy tariff (default: the config's, else stressed)")
 
 
 def _config(args: argparse.Namespace) -> ExperimentConfig:

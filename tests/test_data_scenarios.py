@@ -22,6 +22,7 @@ from evsafe.data import (
 )
 from evsafe.data.presets import DEFAULT_PRESET, PRESETS
 from evsafe.data.session_model import RawSessions, residential_sessions
+from evsafe.data.tariffs import SpotPassThroughTariff
 from evsafe.grid import PAPER_STATIONS, StationSpec
 
 # ----------------------------------------------------------------------------- resampling
@@ -187,6 +188,11 @@ def test_presets_are_the_documented_layouts():
     assert [(s.bus, s.session_profile) for s in stressed.stations] == [
         (16, "workplace"), (17, "residential"), (31, "workplace"), (32, "residential")]
     assert all((s.n_chargers, s.charge_kw, s.pv_kwp) == (40, 22.0, 104.0) for s in stressed.stations)
+    # stressed_spot: the stressed layout and base load under a spot pass-through tariff; the others buy at TOU
+    spot = PRESETS["stressed_spot"]
+    assert spot.stations == stressed.stations and spot.peak_load_multiplier == stressed.peak_load_multiplier
+    assert spot.tariff == SpotPassThroughTariff(adder_aud_per_kwh=0.12)
+    assert paper.tariff == stressed.tariff == TOUTariff()
     assert DEFAULT_PRESET == "stressed" and paper.peak_load_multiplier == stressed.peak_load_multiplier == 0.59
     with pytest.raises(ValueError, match="preset must be one of"):
         ScenarioSet.default(preset="nope")

@@ -27,7 +27,7 @@ from evsafe.data.simbench_profiles import (
     pv_kw,
     pv_shape,
 )
-from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
+from evsafe.data.tariffs import BuyTariff, SpotPassThroughTariff, TOUTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
 
 __all__ = [
     "DEFAULT_DT_H",
@@ -41,6 +41,8 @@ __all__ = [
     "Scenario",
     "ScenarioSet",
     "SessionModel",
+    "BuyTariff",
+    "SpotPassThroughTariff",
     "TOUTariff",
     "WholesalePriceModel",
     "assign_sessions",

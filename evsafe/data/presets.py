@@ -2,9 +2,9 @@
 
 A preset fixes what a planner would fix before any controller runs: where the stations sit,
 how many chargers they have, who plugs in (workplace or residential sessions) and the
-base-load level of the feeder. Both presets use the paper's network (pandapower
-``case33bw``), its 22 kW bidirectional chargers, its TOU tariff and the ACN-fitted sessions and
-AEMO-fitted prices; docs/calibration.md measures them under exact AC
+base-load level of the feeder, and the buy tariff. All presets use the paper's network (pandapower
+``case33bw``), its 22 kW bidirectional chargers and the ACN-fitted sessions and AEMO-fitted
+prices; ``paper`` and ``stressed`` its TOU tariff. docs/calibration.md measures them under exact AC
 (``experiments/calibrate_presets.py``).
 
 ``"paper"``
@@ -23,8 +23,17 @@ AEMO-fitted prices; docs/calibration.md measures them under exact AC
     chargers per station is the smallest multiple of 10 for which uncontrolled charging
     averages at least 20 AC-violating bus-steps per train day (measured: 30 chargers 21.3 on
     the train days, 14.5 on the test days; 40 chargers 32.0 and 27.5; docs/calibration.md).
+    Under its TOU tariff the perfect-foresight plan respects the limits almost for free (price
+    of safety 0.008 % on the test days).
+``"stressed_spot"``
+    ``stressed`` under a spot pass-through buy tariff
+    (:class:`~evsafe.data.tariffs.SpotPassThroughTariff`: each step's wholesale price plus
+    0.12 AUD/kWh), every other input the same. Its negative midday prices pay the plan to draw
+    what the weak buses cannot carry, so respecting the limits costs the perfect-foresight plan
+    13.2 % on the test days (AC-safe oracle 1,381.8 AUD against 1,220.3 without limits); it meets
+    all four calibration targets of docs/calibration.md.
 
-Both presets use the base-load peak multiplier
+All presets use the base-load peak multiplier
 :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER` (0.59, daily
 normalisation): the highest level (in steps of 0.01) at which the network with every charger
 idle has at most 0.5 AC-violating bus-steps per day on the train days (docs/calibration.md).
