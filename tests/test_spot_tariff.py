@@ -95,3 +95,15 @@ def test_rule_based_reads_the_spot_forecast_not_the_day(spot_set):
     _, b = play(spot_set, with_future_buy_changed(day, last), last + 1, policy=rule_based(), **power)
     np.testing.assert_array_equal(a, b)
     assert np.abs(a).max() > 0.1
+
+
+def test_spot_preset_on_real_aemo_prices(shared_data):
+    ss = ScenarioSet.from_files(prices=shared_data / "aemo/PRICE_AND_DEMAND_202401_VIC1.csv", seed=1,
+                                preset="stressed_spot")
+    days = ss.train + ss.test
+    first = min(days, key=lambda s: s.name)  # 2024-01-01; its first 15-min step is the mean of the
+    # first three 5-min prices (51.80, 64.27, 52.67 AUD/MWh), plus the 0.12 AUD/kWh adder
+    assert first.buy_aud_per_kwh[0] == pytest.approx((51.80 + 64.27 + 52.67) / 3 / 1000 + 0.12)
+    for s in days:
+        np.testing.assert_array_equal(s.buy_aud_per_kwh, s.sell_aud_per_kwh + 0.12)
+        np.testing.assert_array_equal(s.buy_ahead_aud_per_kwh, np.mean([d.buy_aud_per_kwh for d in ss.train], axis=0))

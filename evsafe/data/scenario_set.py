@@ -183,9 +183,10 @@ class ScenarioSet:
                 :data:`~evsafe.data.scenario.DEFAULT_DT_H` (0.25 h).
             n_days: number of distinct SimBench days, 2 ... 366.
             test_fraction: share of days in ``test``.
-            preset: scenario preset (:mod:`evsafe.data.presets`: ``"paper"`` or ``"stressed"``,
-                default :data:`~evsafe.data.presets.DEFAULT_PRESET`): the station layout and
-                base-load level used where ``stations`` / ``peak_load_multiplier`` are ``None``.
+            preset: scenario preset (:mod:`evsafe.data.presets`: ``"paper"``, ``"stressed"`` or
+                ``"stressed_spot"``, default :data:`~evsafe.data.presets.DEFAULT_PRESET`): the
+                station layout, base-load level and buy tariff used where ``stations`` /
+                ``peak_load_multiplier`` / ``tariff`` are ``None``.
             peak_load_multiplier: base-load multiplier at the day's peak quarter-hour; ``None`` =
                 the preset's (calibrated in docs/calibration.md).
             load_normalisation: ``"daily"`` (each day peaks at ``peak_load_multiplier``) or
@@ -278,6 +279,10 @@ class ScenarioSet:
         the real per-EVSE arrival rate, and goes to a uniformly drawn station; stays past
         midnight end at midnight. Demand = ``kwh_requested`` where given, else
         ``kwh_delivered``.
+
+        Buy price: ``tariff`` (default the preset's) applied to each day's sell price; a tariff
+        not published in advance also sets each day's ``buy_forecast_aud_per_kwh`` (the train
+        days' mean, as in :meth:`default`).
         """
         chosen_preset = get_preset(preset)
         stations = _validate(chosen_preset.stations if stations is None else stations, dt_h, test_fraction)
