@@ -16,11 +16,13 @@ Targets 1-2 are printed for the train days (where the presets were chosen) and t
 (where they are reported); 3-4 need one LP per day and run on the test days only. A scan of
 the base-load peak multiplier (idle AC violations per train day) shows where the 0.5-per-day
 limit falls. Runtime: about 2 minutes for ``stressed`` on an idle core (measured 2 min 3 s; the
-stressed oracle dominates), well under a minute for ``paper``.
+stressed oracle dominates), well under a minute for ``paper``, about 30 minutes for
+``stressed_spot`` (measured beside a training sweep on the 2 cores; under its spot tariff the
+oracle's LPs need exclusivity binaries, 83.5 s per day).
 
 Usage::
 
-    python experiments/calibrate_presets.py [--presets paper stressed] [--out results/calibration]
+    python experiments/calibrate_presets.py [--presets paper stressed stressed_spot] [--out results/calibration]
 """
 
 from __future__ import annotations
