@@ -12,8 +12,9 @@ tariff, every other input the preset's (stations, sessions, PV, base load, whole
 * ``fixed_wholesale_shape``: a fixed (every day the same, published in advance) tariff that follows
   the mean wholesale price of the train days per time of day, plus a network-and-retail adder;
 * ``wholesale_pass_through``: each day's own wholesale price plus the adder (a dynamic retail
-  plan). evsafe's MPC and observation assume a buy tariff known in advance, so this one is a
-  reference only;
+  plan; with the default adder it is the buy price of the ``stressed_spot`` preset, whose days
+  also carry the train-mean forecast that observations and the MPC read; the oracles here know
+  the day, so the forecast does not enter);
 * ``wholesale_pass_through_floored``: the same with the wholesale part floored at 0 AUD/kWh (a
   plan that never pays its customers to consume: no negative buy price, so the LP has no reason
   to burn energy in simultaneous charging and discharging).
@@ -25,7 +26,8 @@ about 75 s per tariff for 4 days on a free core (measured 72-78 s; the AC-safe o
 Usage::
 
     python experiments/calibrate_tariffs.py [--days 0 5 10 20] [--adder 0.12] [--tariffs NAME ...]
-                                            [--residential-chargers N] [--out results/calibration]
+                                            [--residential-chargers N] [--workplace-chargers N]
+                                            [--out results/calibration]
 """
 
 from __future__ import annotations
