@@ -6,13 +6,13 @@
     evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--safety-filter | --no-safety-filter] [--out DIR] [--no-progress]
     evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P] [--network NAME]
                     [--voltage-model ...] [--safety-filter] [--data-dir DIR] [--out DIR] [--no-progress]
-    evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed] [--workers N] [--backend local|ray] [--out DIR]
+    evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed|stressed_spot] [--workers N] [--backend local|ray] [--out DIR]
                      [--no-safety-filter] [--filtered-training-seeds N]
     evsafe tune --algo sacl|sac|ddpg [--trials N] [--budget DAYS] [--seed N] [--config FILE] [--out DIR]
 
 ``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
 ``evaluate`` / ``baseline`` changes it) with LinDistFlow's VVN / VVA beside. ``--preset`` picks the
-scenario preset (``stressed``, the default, or ``paper``; evsafe.data.presets).
+scenario preset (``stressed``, the default, ``stressed_spot`` or ``paper``; evsafe.data.presets).
 ``--safety-filter`` puts the voltage safety filter (evsafe.safety, docs/safety.md) between the policy
 and the grid, with the config's ``safety_filter:`` settings: in training (``train``), at evaluation
 (``evaluate``: default as the run trained; ``baseline``). ``train``, ``evaluate``, ``baseline`` and ``reproduce`` show a progress bar on stderr (``--no-progress`` hides

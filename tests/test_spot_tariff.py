@@ -48,10 +48,16 @@ def test_spot_preset_buys_at_wholesale_plus_adder_with_a_train_mean_forecast(spo
     tou = ScenarioSet.default(seed=0, n_days=6, dt_h=1.0, preset="stressed")
     for s in tou.train + tou.test:
         assert s.buy_forecast_aud_per_kwh is None and s.buy_ahead_aud_per_kwh is s.buy_aud_per_kwh
-    # the same days and wholesale prices as `stressed`: only the tariff and the layout differ
+    # the same days, wholesale prices, PV and sessions as `stressed`: only the tariff differs
     for a, b in zip(tou.train + tou.test, days, strict=True):
         assert a.name == b.name
         np.testing.assert_array_equal(a.sell_aud_per_kwh, b.sell_aud_per_kwh)
+        np.testing.assert_array_equal(a.pv_kw, b.pv_kw)
+        np.testing.assert_array_equal(a.sessions.arrival_step, b.sessions.arrival_step)
+        np.testing.assert_array_equal(a.sessions.e_target_kwh, b.sessions.e_target_kwh)
+    # a forecast needs train days: a spot set without any is refused, not filled with the days' own prices
+    with pytest.raises(ValueError, match="no train days"):
+        ScenarioSet.default(seed=0, n_days=1, dt_h=1.0, preset="stressed_spot", test_fraction=0.6)
 
 
 def with_future_buy_changed(scenario, last_step: int):
@@ -63,7 +69,8 @@ def with_future_buy_changed(scenario, last_step: int):
 
 
 def play(spot_set: ScenarioSet, day, steps: int, policy=None, **config):
-    """Observations (and the policy's actions) of the first ``steps`` steps of ``day``."""
+    """Observations (and the policy's actions) of the first ``steps`` steps of ``day``; the policy,
+    if any, keeps the day it began."""
     scenarios = ScenarioSet(spot_set.train, (day,), spot_set.stations, spot_set.dt_h, "test")
     env = EVChargingGridEnv(scenarios=scenarios, voltage_model="lindistflow", **config)
     obs, _ = env.reset(seed=0, options={"split": "test", "day": 0})
@@ -91,10 +98,30 @@ def test_rule_based_reads_the_spot_forecast_not_the_day(spot_set):
     last = 14
     day = spot_set.test[0]
     power = {"action_mode": "power", "action_granularity": "charger", "trading": "agent"}
-    _, a = play(spot_set, day, last + 1, policy=rule_based(), **power)
-    _, b = play(spot_set, with_future_buy_changed(day, last), last + 1, policy=rule_based(), **power)
+    rule_a, rule_b = rule_based(), rule_based()
+    _, a = play(spot_set, day, last + 1, policy=rule_a, **power)
+    _, b = play(spot_set, with_future_buy_changed(day, last), last + 1, policy=rule_b, **power)
     np.testing.assert_array_equal(a, b)
-    assert np.abs(a).max() > 0.1
+    n_stations = len(spot_set.stations)
+    assert np.abs(a[:, :-n_stations]).max() > 0.1  # the chargers act (the trade entries are always +-1)
+    # its plan of the day (price peak, cheapest price ahead for the V2G round trip) is the forecast's
+    np.testing.assert_array_equal(rule_a._peak, rule_b._peak)
+    np.testing.assert_array_equal(rule_a._min_buy_after, rule_b._min_buy_after)
+    forecast = day.buy_forecast_aud_per_kwh
+    np.testing.assert_array_equal(rule_a._min_buy_after, np.minimum.accumulate(forecast[::-1])[::-1])
+    assert rule_a._peak.any() and not rule_a._peak.all()
+
+
+def test_rule_peak_under_tou_is_the_peak_rate():
+    # a published tariff keeps the rule's definition: the steps at the day's maximum rate
+    tou = ScenarioSet.default(seed=0, n_days=2, dt_h=1.0, preset="stressed")
+    env = EVChargingGridEnv(scenarios=tou, voltage_model="lindistflow", action_mode="power",
+                            action_granularity="charger", trading="agent")
+    env.reset(seed=0)
+    rule = rule_based()
+    rule.begin_day(env)
+    hours = np.arange(24)
+    np.testing.assert_array_equal(rule._peak, ((hours >= 7) & (hours < 9)) | ((hours >= 17) & (hours < 20)))
 
 
 def test_spot_preset_on_real_aemo_prices(shared_data):

@@ -8,7 +8,7 @@ charger, maps each connected charger's features to an embedding; a station's emb
 mean over its chargers (unconnected chargers contribute zero), so it does not depend on which
 charger an EV happens to be plugged into, and every charger-step trains the same weights. The
 features passed on are the station embeddings followed by the global entries of the observation
-(PV, prices, bus voltages, time, and the TOU prices ahead for the ``"extended"`` observation).
+(PV, prices, bus voltages, time, and the buy prices known ahead for the ``"extended"`` observation).
 
 It is an SB3 ``BaseFeaturesExtractor``: SAC, DDPG and :class:`~evsafe.algos.SACLagrangian` use
 it unchanged through ``policy_kwargs`` (``features_extractor_class`` /

@@ -7,7 +7,8 @@
   ``oracle(voltage_model="lindistflow")`` is the paper's LinDistFlow-constrained optimum and
   ``oracle(voltage_limits=False)`` the cost floor of every policy.
 * :func:`mpc`: model-predictive control, the oracle's LP re-solved every step on what is known
-  then (TOU tariff, connected EVs, forecasts of PV, sell price and base load).
+  then (the buy price known in advance: the TOU tariff, or a spot tariff's forecast; connected EVs;
+  forecasts of PV, sell price and base load).
 
 Each returns a :class:`evsafe.evaluation.DayPolicy` that :func:`evsafe.evaluate` accepts.
 """

@@ -157,7 +157,8 @@ class PersistenceForecaster:
     voltages); for the sell price and PV it is the current step's (``t``: the observation shows
     both). With ``d`` the measured value minus the base forecast at that step, the forecast ``k``
     steps after the measurement is ``base + d 0.5^(k dt / half_life_h)`` (PV kept >= 0).
-    Before the first step (``t = 0``) the base-load multiplier is not corrected.
+    Before the first step (``t = 0``) the base-load multiplier is not corrected. A buy-price
+    forecast of the base (if it gives one) is passed on uncorrected.
 
     Args:
         base: the forecast to correct (default :class:`TrainMeanForecaster`).
@@ -322,8 +323,11 @@ class MPCPolicy:
 
     def _forecast(self, env: Any, t: int, n: int) -> Forecast:
         fc = self.forecaster(env, t, n)
-        shapes = {"sell_aud_per_kwh": (n,), "pv_kw": (n, env.n_stations), "base_load_multiplier": (n,)}
+        shapes = {"sell_aud_per_kwh": (n,), "pv_kw": (n, env.n_stations), "base_load_multiplier": (n,),
+                  "buy_aud_per_kwh": (n,)}
         for name, shape in shapes.items():
+            if name == "buy_aud_per_kwh" and fc.buy_aud_per_kwh is None:  # the buy price known in advance
+                continue
             value = np.asarray(getattr(fc, name), dtype=float)
             if value.shape != shape or not np.all(np.isfinite(value)):
                 raise ValueError(f"mpc: forecaster {type(self.forecaster).__name__} returned {name} of shape "

@@ -7,10 +7,10 @@ Per charger with an EV, every step, in this order:
    with ``need = E^dem - E`` (kWh) and ``L`` the steps left before it leaves.
 2. **Cheap or free energy.** Full power outside the price peak (off-peak and shoulder hours),
    and at least the EV's share of its station's PV (shared among the station's EVs that still
-   need energy) at any time. The peak is every step whose buy price known in advance
-   (``Scenario.buy_ahead_aud_per_kwh``) lies in the upper half of that day's range and is not
-   its minimum: under the TOU tariff exactly the peak-rate hours; under a spot tariff the
-   steps where its forecast is high.
+   need energy) at any time. Under a published tariff (TOU) the peak is every step at the
+   day's maximum rate (unless the tariff is flat); under a spot tariff, every step whose
+   forecast (``Scenario.buy_forecast_aud_per_kwh``) lies in the upper half of its range and is
+   not its minimum.
 3. **V2G at the peak.** At a peak step, an EV that can still
    meet its demand after discharging a full step (``need + P^disch dt / eta^disch <=
    (L - 1) P^ch eta^ch dt``) discharges, but only to cover its station's own import (the other
@@ -54,7 +54,10 @@ class RuleBasedPolicy:
         self._station, self._bus = layout.station, layout.bus
         self._charge_kw, self._discharge_kw = layout.charge_kw, layout.discharge_kw
         buy = env.scenario.buy_ahead_aud_per_kwh  # the tariff, or a spot tariff's forecast
-        self._peak = (buy >= 0.5 * (buy.max() + buy.min())) & ~np.isclose(buy, buy.min())
+        if env.scenario.buy_forecast_aud_per_kwh is None:  # a published tariff: its maximum rate
+            self._peak = np.isclose(buy, buy.max()) & ~np.isclose(buy, buy.min())
+        else:  # a forecast: its upper half
+            self._peak = (buy >= 0.5 * (buy.max() + buy.min())) & ~np.isclose(buy, buy.min())
         # cheapest retail price known in advance from each step to the end of the day (V2G round trip)
         self._min_buy_after = np.minimum.accumulate(buy[::-1])[::-1]
         cfg = env.config

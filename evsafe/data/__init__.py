@@ -27,7 +27,13 @@ from evsafe.data.simbench_profiles import (
     pv_kw,
     pv_shape,
 )
-from evsafe.data.tariffs import BuyTariff, SpotPassThroughTariff, TOUTariff, trade_aud_per_kwh, wholesale_aud_per_kwh
+from evsafe.data.tariffs import (
+    BuyTariff,
+    SpotPassThroughTariff,
+    TOUTariff,
+    trade_aud_per_kwh,
+    wholesale_aud_per_kwh,
+)
 
 __all__ = [
     "DEFAULT_DT_H",

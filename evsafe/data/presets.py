@@ -1,4 +1,4 @@
-"""Scenario presets: named station layouts and base-load levels of the embedded default.
+"""Scenario presets: named station layouts, base-load levels and buy tariffs of the embedded default.
 
 A preset fixes what a planner would fix before any controller runs: where the stations sit,
 how many chargers they have, who plugs in (workplace or residential sessions) and the

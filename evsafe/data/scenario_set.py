@@ -76,9 +76,17 @@ def _validate(stations: Sequence[StationSpec], dt_h: float, test_fraction: float
 def with_buy_forecast(scenarios: Sequence[Scenario], train: np.ndarray, tariff: BuyTariff) -> list[Scenario]:
     """``scenarios`` with ``buy_forecast_aud_per_kwh`` set to the mean buy price of the ``train``
     days per step, AUD/kWh, when ``tariff`` is not published in advance; unchanged otherwise (the
-    buy price itself is known). Only train days enter the forecast."""
-    if tariff.published_in_advance or len(train) == 0:
+    buy price itself is known). Only train days enter the forecast.
+
+    Raises:
+        ValueError: the tariff is not published in advance and there are no train days (no
+            forecast could be made, and the days' own prices would stand in for it).
+    """
+    if tariff.published_in_advance:
         return list(scenarios)
+    if len(train) == 0:
+        raise ValueError(f"{type(tariff).__name__} is not published in advance: its forecast is the train days' "
+                         f"mean buy price, and this scenario set has no train days (raise n_days or lower test_fraction)")
     forecast = np.mean([scenarios[i].buy_aud_per_kwh for i in train], axis=0)
     return [dataclasses.replace(s, buy_forecast_aud_per_kwh=forecast) for s in scenarios]
 

@@ -262,7 +262,7 @@ def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
 
 
 #: Default base-load multiplier at each day's peak quarter-hour (``"daily"`` normalisation),
-#: applied to the case33bw nominal loads (P and Q), used by both scenario presets
+#: applied to the case33bw nominal loads (P and Q), used by every scenario preset
 #: (evsafe.data.presets): the highest level, in steps of 0.01, at which the network with every
 #: charger idle has at most 0.5 AC-violating bus-steps per train day of
 #: ``ScenarioSet.default(seed=0)`` (measured 0.00 at 0.59 and 1.50 at 0.60 on the paper layout,

@@ -14,7 +14,7 @@ controller may know of it in advance is a forecast, ``Scenario.buy_forecast_aud_
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Union
+from typing import ClassVar
 
 import numpy as np
 
@@ -121,7 +121,7 @@ class SpotPassThroughTariff:
 
 
 #: A buy tariff of the embedded default (``ScenarioSet.default(tariff=...)``, a preset's ``tariff``).
-BuyTariff = Union[TOUTariff, SpotPassThroughTariff]
+BuyTariff = TOUTariff | SpotPassThroughTariff
 
 
 def wholesale_aud_per_kwh(rrp_aud_per_mwh: np.ndarray) -> np.ndarray:
