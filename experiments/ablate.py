@@ -3,6 +3,10 @@ score each on the validation days carved from the train split (never the test da
 
     python experiments/ablate.py --variants default,power_actions --algos sac,sacl --seeds 0,1,2 \
         --episodes 200 --workers 2 --out results/ablation
+    python experiments/ablate.py --references [--preset stressed_spot]
+
+``--preset`` (default: the built-in ``data.preset``) sets the scenario preset of the references
+and of every run.
 
 Each variant is a named set of overrides (``VARIANTS`` below: env keys, algorithm keys, train
 keys). Prints and appends one row per run to ``<out>/ablation.csv`` (variant, algo, seed,
@@ -57,6 +61,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
+def data_overrides(preset: str | None) -> dict[str, Any]:
+    """The ``data`` overrides of every run and of the references: the validation days, and the preset."""
+    return {"validation_days": VALIDATION_DAYS, **({} if preset is None else {"preset": preset})}
+
+
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     from evsafe.evaluation import evaluate_run
     from evsafe.training.config import ExperimentConfig, with_overrides
@@ -65,7 +74,7 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
     variant = VARIANTS[spec["variant"]]
     config = with_overrides(
         ExperimentConfig(), algo=spec["algo"], seed=spec["seed"], episodes=spec["episodes"],
-        env=variant.get("env"), data={"validation_days": VALIDATION_DAYS},
+        env=variant.get("env"), data=data_overrides(spec.get("preset")),
         train={"eval_every_episodes": spec.get("eval_every", 0), "checkpoint_every_episodes": 0,
                # the variants are scored on the validation days: no model selection on them
                "select_model": "final", **variant.get("train", {})},
@@ -81,9 +90,26 @@ def run_one(spec: dict[str, Any]) -> dict[str, Any]:
             "vvn": int(tot["vvn"]), "vva_pu": round(float(tot["vva_pu"]), 5), "wall_s": round(time.time() - t0, 1)}
 
 
-def references() -> list[dict[str, Any]]:
-    """The reference policies and constant actions of the default formulation, on the same
-    validation days: what a trained policy must beat to have learned anything."""
+class TrackedPlans:
+    """A policy in the learners' action space that tracks given charger plans (day name -> kW,
+    ``(T, n_chargers)``) with :func:`evsafe.algos.demonstrations.tracking_action`."""
+
+    def __init__(self, plans: dict[str, Any]) -> None:
+        self.plans = plans
+
+    def begin_day(self, env: Any) -> None:
+        self.env, self.plan = env, self.plans[env.scenario.name]
+
+    def act(self, obs: Any) -> Any:
+        from evsafe.algos.demonstrations import tracking_action
+
+        return tracking_action(self.env, self.plan[self.env.t])
+
+
+def references(preset: str | None = None) -> list[dict[str, Any]]:
+    """The reference policies, constant actions and the AC-safe oracle tracked in the learners'
+    action space (the default formulation), on the same validation days: what a trained policy
+    must beat to have learned anything, and what its action space can express."""
     import numpy as np
 
     from evsafe import evaluate
@@ -91,21 +117,29 @@ def references() -> list[dict[str, Any]]:
     from evsafe.training.builders import build_scenarios
     from evsafe.training.config import ExperimentConfig, with_overrides
 
-    config = with_overrides(ExperimentConfig(), data={"validation_days": VALIDATION_DAYS}, source="references")
+    config = with_overrides(ExperimentConfig(), data=data_overrides(preset), source="references")
     scenarios = build_scenarios(config)
     rows = []
+
+    def row(policy: str, tot: Any) -> dict[str, Any]:
+        return {"policy": policy, "cost_aud": round(float(tot["cost_aud"]), 2),
+                "unfinished_kwh": round(float(tot["unfinished_kwh"]), 2), "vvn": int(tot["vvn"])}
+
     paper_env = config.env.replace(action_mode="power", action_granularity="charger", trading="agent")
+    plans = {}
     for name in ("uncontrolled", "rule_based", "oracle", "oracle_unconstrained"):
-        tot = evaluate(baseline_policy(name), scenarios, config=paper_env).totals
-        rows.append({"policy": name, "cost_aud": round(float(tot["cost_aud"]), 2),
-                     "unfinished_kwh": round(float(tot["unfinished_kwh"]), 2), "vvn": int(tot["vvn"])})
+        policy = baseline_policy(name)
+        rows.append(row(name, evaluate(policy, scenarios, config=paper_env).totals))
+        if name == "oracle":  # one schedule per day, in the order the days were played
+            plans = {day.name: s.p_kw for day, s in zip(scenarios.days("test"), policy.schedules, strict=True)}
     from evsafe.envs import EVChargingGridEnv
 
     n_act = EVChargingGridEnv(config=config.env, scenarios=scenarios).action_space.shape
     for c in (-1.0, -0.5, 0.0, 0.5, 1.0):
         tot = evaluate(lambda obs, c=c: np.full(n_act, c), scenarios, config=config.env).totals
-        rows.append({"policy": f"constant {c:+g} (default formulation)", "cost_aud": round(float(tot["cost_aud"]), 2),
-                     "unfinished_kwh": round(float(tot["unfinished_kwh"]), 2), "vvn": int(tot["vvn"])})
+        rows.append(row(f"constant {c:+g} (default formulation)", tot))
+    rows.append(row("AC-safe oracle tracked in the default formulation (tracking_action)",
+                    evaluate(TrackedPlans(plans), scenarios, config=config.env).totals))
     return rows
 
 
@@ -117,6 +151,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--variants", default="")
     p.add_argument("--references", action="store_true", help="print the reference policies on the validation days")
+    p.add_argument("--preset", default=None, help="scenario preset (default: the built-in data.preset)")
     p.add_argument("--algos", default="sac")
     p.add_argument("--seeds", default="0")
     p.add_argument("--episodes", type=int, default=200)
@@ -129,12 +164,12 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.references:
-        for row in references():
+        for row in references(args.preset):
             print(row)
         if not args.variants:
             return
     specs = [{"variant": v, "algo": a, "seed": int(s), "episodes": args.episodes, "out": str(out),
-              "eval_every": args.eval_every}
+              "eval_every": args.eval_every, "preset": args.preset}
              for v in args.variants.split(",") for a in args.algos.split(",") for s in args.seeds.split(",")]
     for spec in specs:
         if spec["variant"] not in VARIANTS:
