@@ -43,7 +43,7 @@ import pandas as pd
 from evsafe.baselines import oracle, uncontrolled
 from evsafe.data import ScenarioSet
 from evsafe.data.presets import get_preset
-from evsafe.data.tariffs import TOUTariff, trade_aud_per_kwh
+from evsafe.data.tariffs import SpotPassThroughTariff, TOUTariff, trade_aud_per_kwh
 from evsafe.evaluation import evaluate
 from evsafe.training.builders import reference_env_config
 from evsafe.training.config import ExperimentConfig
@@ -66,11 +66,12 @@ def with_buy(scenarios: ScenarioSet, buy_of) -> ScenarioSet:
 def tariffs(base: ScenarioSet, adder: float) -> dict[str, ScenarioSet]:
     dt_h = base.dt_h
     mean_sell = np.mean([s.sell_aud_per_kwh for s in base.train], axis=0)
+    spot = SpotPassThroughTariff(adder_aud_per_kwh=adder)  # stressed_spot's tariff at the default adder
     return {
         "tou": base,
         "solar_soak": with_buy(base, lambda s: SOLAR_SOAK.buy_aud_per_kwh(dt_h)),
         "fixed_wholesale_shape": with_buy(base, lambda s: mean_sell + adder),
-        "wholesale_pass_through": with_buy(base, lambda s: s.sell_aud_per_kwh + adder),
+        "wholesale_pass_through": with_buy(base, lambda s: spot.day_buy_aud_per_kwh(dt_h, s.sell_aud_per_kwh)),
         "wholesale_pass_through_floored": with_buy(base, lambda s: np.maximum(s.sell_aud_per_kwh, 0.0) + adder),
     }
 
