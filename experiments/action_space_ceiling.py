@@ -1,0 +1,98 @@
+"""What a controller that does not see the future can reach on a preset's validation days, and
+where the oracle's saving comes from (a diagnostic for docs/tuning.md; never the test days).
+
+    python experiments/action_space_ceiling.py --preset stressed_spot
+
+Rows, each scored under exact AC on the 12 validation days carved from the train split (the
+same days as ``experiments/ablate.py``):
+
+* price rules in the learners' action space (the built-in formulation: ``deadline_g2v``, one
+  action per station): every station plays ``+1`` (fastest charging to the target) while the
+  buy price now is at most the mean buy price known ahead (``Scenario.buy_ahead_aud_per_kwh``:
+  a spot tariff's forecast) over the next ``k`` steps, else ``lo`` (``-1``: the least charging
+  that meets the deadline; ``0``: halfway). One row reads the true future price instead (it
+  sees the future: a reference, not a controller);
+* ``oracle(voltage_limits=False)`` and the MPC (``evsafe.baselines.mpc``, train-day mean
+  forecasts, AC-corrected limits), each as is and with no storage above the target: every
+  EV's ``E^max`` capped at ``max(E^target, E^arrival)``, so no EV can take energy above what it
+  leaves with and give it back later (what ``deadline_g2v`` and ``deadline`` cannot express
+  either).
+
+Prints one line per row: cost AUD, unfinished kWh, AC VVN, wall seconds. Same data, same
+numbers (the LPs are deterministic; the rules have no randomness).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+from ablate import data_overrides
+
+
+class PriceRule:
+    """Station action ``+1`` while the buy price now is at most the mean known-ahead buy price
+    of the next ``k`` steps, else ``lo``; ``truth=True`` reads the true future price instead."""
+
+    def __init__(self, k: int, lo: float = -1.0, truth: bool = False) -> None:
+        self.k, self.lo, self.truth = k, lo, truth
+
+    def begin_day(self, env: Any) -> None:
+        self.env = env
+
+    def act(self, obs: Any) -> np.ndarray:
+        env, t = self.env, self.env.t
+        ahead = env.scenario.buy_aud_per_kwh if self.truth else env.scenario.buy_ahead_aud_per_kwh
+        future = ahead[t + 1:min(env.n_steps, t + 1 + self.k)]
+        now = env.scenario.buy_aud_per_kwh[t]
+        a = 1.0 if future.size == 0 or now <= future.mean() else self.lo
+        return np.full(env.action_space.shape, a, dtype=np.float32)
+
+
+def without_storage(scenarios: Any) -> Any:
+    """``scenarios`` with every test-split EV's ``E^max`` capped at ``max(E^target, E^arrival)``
+    (kWh): no energy above the target can be stored for a later discharge."""
+    days = []
+    for day in scenarios.test:
+        s = day.sessions
+        cap = np.minimum(s.e_max_kwh, np.maximum(s.e_target_kwh, s.e_arrival_kwh))
+        days.append(dataclasses.replace(day, sessions=dataclasses.replace(s, e_max_kwh=cap)))
+    return dataclasses.replace(scenarios, test=tuple(days))
+
+
+def main() -> None:
+    from evsafe import evaluate
+    from evsafe.evaluation import baseline_policy
+    from evsafe.training.builders import build_scenarios, reference_env_config
+    from evsafe.training.config import ExperimentConfig, with_overrides
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default=None, help="scenario preset (default: the built-in data.preset)")
+    args = p.parse_args()
+    config = with_overrides(ExperimentConfig(), data=data_overrides(args.preset), source="action_space_ceiling")
+    scenarios = build_scenarios(config)
+    learner_env = config.env.replace(preset=config.data.preset)
+    paper_env = reference_env_config(config)
+
+    def show(name: str, policy: Any, scen: Any, env_config: Any) -> None:
+        t0 = time.time()
+        tot = evaluate(policy, scen, config=env_config).totals
+        print(f"{name:<62} cost {float(tot['cost_aud']):8.1f} AUD  UD {float(tot['unfinished_kwh']):6.1f} kWh  "
+              f"VVN {int(tot['vvn']):4d}  ({time.time() - t0:.0f} s)", flush=True)
+
+    print(f"preset {config.data.preset!r}, {len(scenarios.test)} validation days, AC judge")
+    show("constant +1 (learners' action space)", PriceRule(0), scenarios, learner_env)
+    for k, lo in ((8, -1.0), (16, -1.0), (32, -1.0), (96, -1.0), (32, 0.0)):
+        show(f"price rule, forecast, next {k} steps, else {lo:+g}", PriceRule(k, lo), scenarios, learner_env)
+    show("price rule, TRUE future price, next 16 steps, else -1", PriceRule(16, truth=True), scenarios, learner_env)
+    capped = without_storage(scenarios)
+    for name in ("oracle_unconstrained", "mpc"):
+        show(f"{name}", baseline_policy(name), scenarios, paper_env)
+        show(f"{name}, no storage above the target", baseline_policy(name), capped, paper_env)
+
+
+if __name__ == "__main__":
+    main()
