@@ -16,7 +16,10 @@ same days as ``experiments/ablate.py``):
   forecasts, AC-corrected limits), each as is and with no storage above the target: every
   EV's ``E^max`` capped at ``max(E^target, E^arrival)``, so no EV can take energy above what it
   leaves with and give it back later (what ``deadline_g2v`` and ``deadline`` cannot express
-  either).
+  either);
+* the storage action mode ``deadline_store`` with one action per charger: constant actions,
+  and the AC-safe oracle's schedule tracked in it (:class:`TrackedByBisection`), what that
+  action space can express.
 
 Prints one line per row: cost AUD, unfinished kWh, AC VVN, wall seconds. Same data, same
 numbers (the LPs are deterministic; the rules have no randomness).
@@ -31,6 +34,19 @@ from typing import Any
 
 import numpy as np
 from ablate import data_overrides
+
+
+class Constant:
+    """The same action ``value`` on every action entry, every step."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def begin_day(self, env: Any) -> None:
+        self.shape = env.action_space.shape
+
+    def act(self, obs: Any) -> np.ndarray:
+        return np.full(self.shape, self.value, dtype=np.float32)
 
 
 class PriceRule:
@@ -52,6 +68,29 @@ class PriceRule:
         return np.full(env.action_space.shape, a, dtype=np.float32)
 
 
+class TrackedByBisection:
+    """The action, one per charger, whose mapped power is nearest to a plan's (day name -> kW,
+    ``(T, n_chargers)``), by bisection on each charger's action (every deadline mapping is
+    non-decreasing in it); for ``action_granularity: charger``."""
+
+    def __init__(self, plans: dict[str, np.ndarray], iterations: int = 40) -> None:
+        self.plans, self.iterations = plans, iterations
+
+    def begin_day(self, env: Any) -> None:
+        if env.config.action_granularity != "charger" or env.n_trade_actions:
+            raise ValueError("TrackedByBisection needs one action per charger and greedy trading")
+        self.env, self.plan = env, self.plans[env.scenario.name]
+
+    def act(self, obs: Any) -> np.ndarray:
+        want = self.plan[self.env.t]
+        lo, hi = -np.ones(self.env.n_chargers), np.ones(self.env.n_chargers)
+        for _ in range(self.iterations):
+            mid = 0.5 * (lo + hi)
+            below = self.env.charger_request(mid).p_kw < want
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+        return (0.5 * (lo + hi)).astype(np.float32)
+
+
 def without_storage(scenarios: Any) -> Any:
     """``scenarios`` with every test-split EV's ``E^max`` capped at ``max(E^target, E^arrival)``
     (kWh): no energy above the target can be stored for a later discharge."""
@@ -71,7 +110,13 @@ def main() -> None:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--preset", default=None, help="scenario preset (default: the built-in data.preset)")
+    p.add_argument("--sections", default="rules,storage,store_mode",
+                   help="which rows: rules (price rules), storage (floor and MPC with and without storage), "
+                        "store_mode (deadline_store per charger)")
     args = p.parse_args()
+    sections = set(args.sections.split(","))
+    if not sections <= {"rules", "storage", "store_mode"}:
+        raise SystemExit(f"--sections: unknown {sorted(sections - {'rules', 'storage', 'store_mode'})}")
     config = with_overrides(ExperimentConfig(), data=data_overrides(args.preset), source="action_space_ceiling")
     scenarios = build_scenarios(config)
     learner_env = config.env.replace(preset=config.data.preset)
@@ -84,15 +129,26 @@ def main() -> None:
               f"VVN {int(tot['vvn']):4d}  ({time.time() - t0:.0f} s)", flush=True)
 
     print(f"preset {config.data.preset!r}, {len(scenarios.test)} validation days, AC judge")
-    show("constant +1 (learners' action space)", PriceRule(0), scenarios, learner_env)
-    for k, lo in ((8, -1.0), (16, -1.0), (32, -1.0), (96, -1.0), (32, 0.0)):
-        show(f"price rule, forecast, next {k} steps, else {lo:+g}", PriceRule(k, lo), scenarios, learner_env)
-    show("price rule, TRUE future price, next 16 steps, else -1", PriceRule(16, truth=True), scenarios, learner_env)
-    capped = without_storage(scenarios)
-    for name in ("oracle_unconstrained", "mpc"):
-        show(f"{name}", baseline_policy(name), scenarios, paper_env)
-        show(f"{name}, no storage above the target", baseline_policy(name), capped, paper_env)
-
+    if "rules" in sections:
+        show("constant +1 (learners' action space)", PriceRule(0), scenarios, learner_env)
+        for k, lo in ((8, -1.0), (16, -1.0), (32, -1.0), (96, -1.0), (32, 0.0)):
+            show(f"price rule, forecast, next {k} steps, else {lo:+g}", PriceRule(k, lo), scenarios, learner_env)
+        show("price rule, TRUE future price, next 16 steps, else -1", PriceRule(16, truth=True), scenarios, learner_env)
+    if "storage" in sections:
+        capped = without_storage(scenarios)
+        for name in ("oracle_unconstrained", "mpc"):
+            show(f"{name}", baseline_policy(name), scenarios, paper_env)
+            show(f"{name}, no storage above the target", baseline_policy(name), capped, paper_env)
+    if "store_mode" not in sections:
+        return
+    # the storage action mode, one action per charger: constants, and the AC-safe oracle tracked in it
+    store_env = learner_env.replace(action_mode="deadline_store", action_granularity="charger")
+    for c in (-0.5, 0.0, 0.25):
+        show(f"deadline_store per charger, constant {c:+g}", Constant(c), scenarios, store_env)
+    oracle = baseline_policy("oracle")
+    show("oracle (AC-safe)", oracle, scenarios, paper_env)
+    plans = {day.name: s.p_kw for day, s in zip(scenarios.days("test"), oracle.schedules, strict=True)}
+    show("the AC-safe oracle tracked in deadline_store per charger", TrackedByBisection(plans), scenarios, store_env)
 
 if __name__ == "__main__":
     main()

@@ -264,6 +264,10 @@ class BatchedEVChargingGrid(VecEnv):
             self._models = [make_voltage_model(cfg.voltage_model, self.network, **extra) for _ in range(k)]
         self._action_col = {"charger": np.arange(self.n_chargers), "station": np.asarray(self.charger_station),
                             "fleet": np.zeros(self.n_chargers, dtype=np.int64)}[cfg.action_granularity].astype(np.int64)
+        if cfg.action_mode not in kernels.ACTION_MODE_CODES:
+            raise ValueError(f"BatchedEVChargingGrid: action_mode {cfg.action_mode!r} is not supported (supported: "
+                             f"{', '.join(kernels.ACTION_MODE_CODES)}); step it with single envs "
+                             f"(train.vec_env: dummy)")
         self._mode = kernels.ACTION_MODE_CODES[cfg.action_mode]
         self._er_start = self.obs_slices["chargers"].start + 1
         self._v_start = self.obs_slices["voltages"].start

@@ -76,7 +76,7 @@ from evsafe.grid.stations import ChargerLayout, StationSpec
 from evsafe.grid.voltage import VOLTAGE_MODELS, VoltageModel, make_voltage_model
 
 #: Charger action mappings (``EVChargingGridConfig.action_mode``).
-ACTION_MODES: tuple[str, ...] = ("power", "deadline", "deadline_g2v")
+ACTION_MODES: tuple[str, ...] = ("power", "deadline", "deadline_g2v", "deadline_store")
 #: Who gets one charger action (``EVChargingGridConfig.action_granularity``).
 ACTION_GRANULARITIES: tuple[str, ...] = ("charger", "station", "fleet")
 #: Who sets the stations' trading fractions (``EVChargingGridConfig.trading``).
@@ -141,6 +141,10 @@ class EVChargingGridConfig:
             still reaches it, ``+1`` fastest charging to the target), under which no action
             sequence leaves reachable demand unmet. ``"deadline_g2v"``: the same without V2G,
             ``[-1, 1]`` mapped linearly onto ``[p_must, fastest charging to the target]``.
+            ``"deadline_store"`` (:func:`evsafe.envs.physics.deadline_store_power_kw`): ``-1``
+            most V2G that keeps the target reachable, ``-0.5`` ``p_must``, ``0`` fastest
+            charging to the target, ``+1`` full power up to ``E^max`` (storage above the
+            target, to give back later); single envs only (not :class:`BatchedEVChargingGrid`).
         action_granularity: ``"charger"`` (the paper's: one action per charger) or
             ``"station"``: one charger action per station, applied to each of its chargers
             through ``action_mode`` (with ``"deadline"`` every EV still gets its own power from
@@ -672,7 +676,8 @@ class EVChargingGridEnv(gym.Env):
             a_dl = np.clip(a_ch, -1.0, 1.0)
             if cfg.action_mode == "deadline_g2v":  # [-1, 1] -> the charging half [0, 1]
                 a_dl = 0.5 * (a_dl + 1.0)
-            p_kw, p_must = physics.deadline_power_kw(
+            mapping = physics.deadline_store_power_kw if cfg.action_mode == "deadline_store" else physics.deadline_power_kw
+            p_kw, p_must = mapping(
                 a_dl, e, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1),
                 lower, upper, self._charge_kw, eta_ch, eta_dis, dt,
             )

@@ -242,3 +242,45 @@ def deadline_power_kw(
     p_fast = np.minimum(np.maximum(p_fast, p_must), upper_kw)
     p = np.where(action >= 0.0, p_must + action * (p_fast - p_must), p_must + action * (p_must - p_v2g))
     return p, p_must
+
+
+def deadline_store_power_kw(
+    action: np.ndarray,
+    e_kwh: np.ndarray,
+    e_target_kwh: np.ndarray,
+    steps_left: np.ndarray,
+    lower_kw: np.ndarray,
+    upper_kw: np.ndarray,
+    charge_kw: np.ndarray,
+    eta_ch: np.ndarray,
+    eta_dis: np.ndarray,
+    dt_h: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``deadline_store`` action mapping: :func:`deadline_power_kw`'s anchors, plus storage
+    above the target.
+
+    Four anchors per charger, the power linear in ``a`` between them:
+
+    * ``a = -1``: the most V2G that keeps the target reachable (``deadline``'s ``-1``);
+    * ``a = -0.5``: ``p_must``, the least charging that still reaches it (``deadline``'s ``0``);
+    * ``a = 0``: the fastest charging to the target (``deadline``'s ``+1``), so an untrained
+      policy (mean action 0) plays the best constant of ``deadline_g2v`` on the presets;
+    * ``a = +1``: full power up to ``E^max`` (``upper_kw``): energy above the target, stored
+      while it is cheap, which ``a < 0`` at a later step can give back by V2G (an EV above its
+      target has that much more slack, so ``-1`` may discharge it).
+
+    Like :func:`deadline_power_kw`, no action sequence leaves reachable demand unmet. Energy an
+    EV still holds above its target when it leaves is bought and not paid back: storing is
+    worth it only when the energy is given back later, to the grid or to other EVs of the fleet.
+
+    Args and returns: as :func:`deadline_power_kw` (``action`` in ``[-1, 1]``, clipped by the caller).
+    """
+    half = np.full_like(np.asarray(action, dtype=np.float64), 1.0)
+    p_fast, p_must = deadline_power_kw(half, e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
+                                       eta_ch, eta_dis, dt_h)
+    p_v2g, _ = deadline_power_kw(-half, e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
+                                 eta_ch, eta_dis, dt_h)
+    p = np.where(action >= 0.0, p_fast + action * (upper_kw - p_fast),
+                 np.where(action >= -0.5, p_fast + (-2.0 * action) * (p_must - p_fast),
+                          p_must + (-2.0 * action - 1.0) * (p_v2g - p_must)))
+    return p, p_must

@@ -29,22 +29,39 @@ class EnergyCreditReward(gym.Wrapper):
     the day and the optimum is unchanged. In ``power`` mode it rewards charging above the
     target when ``kappa^ref`` exceeds the price, so use it there with care.
 
+    ``cap_at_target=True`` credits only energy below each EV's target: ``kappa^ref x sum_i
+    (min(E_{i,t}, E^target_i) - min(E_{i,t-1}, E^target_i))``. Then an EV's credit over its stay is
+    ``kappa^ref (min(E^dep, E^target) - min(E^arr, E^target))``, a constant of the day wherever
+    the target is met, also when the action mode stores energy above the target
+    (``deadline_store``, where the plain credit would pay for storing energy the EV then takes
+    home). ``evsafe train`` sets it for ``deadline_store``.
+
     ``info["raw_reward"]`` keeps the env's own reward (AUD), so metrics stay eq. (13)'s.
 
     :param env: an :class:`EVChargingGridEnv` (its ``info`` carries ``battery_delta_kwh``)
     :param price_aud_per_kwh: ``kappa^ref``, AUD per kWh stored, finite and >= 0
+    :param cap_at_target: credit only energy below each EV's target (above)
     """
 
-    def __init__(self, env: gym.Env, price_aud_per_kwh: float):
+    def __init__(self, env: gym.Env, price_aud_per_kwh: float, cap_at_target: bool = False):
         super().__init__(env)
         if isinstance(price_aud_per_kwh, bool) or not isinstance(price_aud_per_kwh, (int, float)) \
                 or not math.isfinite(price_aud_per_kwh) or price_aud_per_kwh < 0:
             raise ValueError(f"EnergyCreditReward: price_aud_per_kwh must be a finite number >= 0, "
                              f"got {price_aud_per_kwh!r}")
         self.price_aud_per_kwh = float(price_aud_per_kwh)
+        self.cap_at_target = bool(cap_at_target)
 
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self.cap_at_target:  # before the step: each charger's energy and its EV's target, kWh
+            base = self.env.unwrapped
+            e_before, target = base.energy_kwh.copy(), base.schedule.e_target_kwh[base.t]
         obs, reward, terminated, truncated, info = self.env.step(action)
-        credit = self.price_aud_per_kwh * float(np.sum(info["battery_delta_kwh"]))
+        if self.cap_at_target:
+            e_after = e_before + info["battery_delta_kwh"]
+            stored_kwh = float(np.sum(np.minimum(e_after, target) - np.minimum(e_before, target)))
+        else:
+            stored_kwh = float(np.sum(info["battery_delta_kwh"]))
+        credit = self.price_aud_per_kwh * stored_kwh
         info = dict(info, raw_reward=float(info.get("raw_reward", reward)), energy_credit_aud=credit)
         return obs, float(reward) + credit, terminated, truncated, info

@@ -345,6 +345,9 @@ class ExperimentConfig:
         if self.train.vec_env == "batched" and self.safety_filter.enabled:
             raise ValueError("train.vec_env: 'batched' cannot train behind the safety filter "
                              "(safety_filter.enabled); use 'dummy' or 'auto'")
+        if self.train.vec_env == "batched" and self.env.action_mode == "deadline_store":
+            raise ValueError("train.vec_env: 'batched' does not step env.action_mode 'deadline_store'; "
+                             "use 'dummy' or 'auto'")
         for name in ("demo_bc_steps", "demo_critic_steps"):
             value = getattr(self.train, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

@@ -68,7 +68,8 @@ def make_env(config: ExperimentConfig, scenarios) -> gym.Env:
         env = SafetyFilter(env, config.safety_filter)
     env = Monitor(env)
     if config.train.energy_credit_aud_per_kwh > 0:
-        env = EnergyCreditReward(env, config.train.energy_credit_aud_per_kwh)
+        env = EnergyCreditReward(env, config.train.energy_credit_aud_per_kwh,
+                                 cap_at_target=config.env.action_mode == "deadline_store")
     if config.spec.penalised:
         env = CostPenaltyReward(env, mu=float(config.algo_params()["cost_penalty_mu"]))
     return env
@@ -77,11 +78,15 @@ def make_env(config: ExperimentConfig, scenarios) -> gym.Env:
 def training_vec_env(config: ExperimentConfig) -> str:
     """``"single"``, ``"dummy"`` or ``"batched"``: how :func:`make_training_env` steps the
     ``train.n_envs`` copies (``train.vec_env``, with ``"auto"`` resolved: batched when there are
-    several copies and no safety filter)."""
+    several copies, no safety filter and an action mode the batched env steps, i.e. not
+    ``deadline_store``)."""
     if config.train.n_envs == 1:
         return "single"
     if config.train.vec_env == "auto":
-        return "dummy" if config.safety_filter.enabled else "batched"
+        from evsafe.envs.batched_kernels import ACTION_MODE_CODES
+
+        single_only = config.safety_filter.enabled or config.env.action_mode not in ACTION_MODE_CODES
+        return "dummy" if single_only else "batched"
     return config.train.vec_env
 
 
