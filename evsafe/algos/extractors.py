@@ -255,19 +255,23 @@ def station_features_kwargs(env: Any, features: str = "station_pooling", hidden:
     """
     if features not in STATION_EXTRACTORS:
         raise ValueError(f"features: expected one of {tuple(STATION_EXTRACTORS)}, got {features!r}")
+    kwargs = env_layout_kwargs(env)
+    if features == "station_pooling":
+        kwargs["hidden"] = int(hidden)
+    return {"features_extractor_class": STATION_EXTRACTORS[features], "features_extractor_kwargs": kwargs}
+
+
+def env_layout_kwargs(env: Any) -> dict[str, Any]:
+    """``{"charger_station": [...], "obs_slices": {block: [start, stop]}}`` of ``env`` (an
+    ``EVChargingGridEnv``, a wrapper of one, or an SB3 ``VecEnv`` of them), as plain Python values."""
     if hasattr(env, "get_attr"):  # a VecEnv: every copy has the same layout
         charger_station = env.get_attr("charger_station", indices=[0])[0]
         obs_slices = env.get_attr("obs_slices", indices=[0])[0]
     else:
         base = env.unwrapped
         charger_station, obs_slices = base.charger_station, base.obs_slices
-    kwargs: dict[str, Any] = {
-        "charger_station": [int(s) for s in np.asarray(charger_station).reshape(-1)],
-        "obs_slices": {name: [int(s.start), int(s.stop)] for name, s in obs_slices.items()},
-    }
-    if features == "station_pooling":
-        kwargs["hidden"] = int(hidden)
-    return {"features_extractor_class": STATION_EXTRACTORS[features], "features_extractor_kwargs": kwargs}
+    return {"charger_station": [int(s) for s in np.asarray(charger_station).reshape(-1)],
+            "obs_slices": {name: [int(s.start), int(s.stop)] for name, s in obs_slices.items()}}
 
 
 def station_pooling_kwargs(env: Any, hidden: int = 32) -> dict[str, Any]:

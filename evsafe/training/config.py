@@ -248,7 +248,10 @@ class TrainConfig:
             (:class:`evsafe.algos.StationPoolingExtractor`: one MLP shared by every charger,
             mean-pooled per station, plus the global entries) or ``"station_summary"``
             (:class:`evsafe.algos.StationSummaryExtractor`: fixed per-station statistics of the
-            connected chargers' features, no learned encoder); the same for all algorithms.
+            connected chargers' features, no learned encoder); the same for all algorithms. Or
+            ``"charger_shared"`` (:mod:`evsafe.algos.charger_policies`, SAC and SACL with one
+            action per charger only): one actor network shared by every charger and critics
+            that pool each charger's features and action per station.
         features_hidden: width of the station-pooling encoder (units per layer and per station;
             not used by ``"station_summary"``).
         vec_env: how the ``n_envs`` copies are stepped: ``"dummy"`` (SB3 ``DummyVecEnv`` of
@@ -275,7 +278,7 @@ class TrainConfig:
 
 
 #: ``train.features`` values.
-FEATURES = ("flat", "station_pooling", "station_summary")
+FEATURES = ("flat", "station_pooling", "station_summary", "charger_shared")
 #: ``train.vec_env`` values.
 VEC_ENVS = ("dummy", "batched", "auto")
 
@@ -337,6 +340,11 @@ class ExperimentConfig:
                              f"{self.train.eval_every_episodes}")
         if self.train.features not in FEATURES:
             raise ValueError(f"train.features must be one of {FEATURES}, got {self.train.features!r}")
+        if self.train.features == "charger_shared" and (
+                self.algo not in ("sac", "sacl") or self.env.action_granularity != "charger" or self.env.trading != "greedy"):
+            raise ValueError("train.features: 'charger_shared' needs algo sac or sacl, env.action_granularity "
+                             f"'charger' and env.trading 'greedy', got {self.algo!r}, "
+                             f"{self.env.action_granularity!r}, {self.env.trading!r}")
         hidden = self.train.features_hidden
         if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
             raise ValueError(f"train.features_hidden must be a positive integer, got {hidden!r}")

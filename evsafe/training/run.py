@@ -141,7 +141,17 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
     policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
     policy_kwargs.setdefault("net_arch", list(extra["net_arch"]))
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
-    if config.train.features != "flat":
+    policy: Any = "MlpPolicy"
+    if config.train.features == "charger_shared":  # one actor and critic shared by every charger
+        from evsafe.algos.charger_policies import (
+            SharedChargerSACLagrangianPolicy,
+            SharedChargerSACPolicy,
+        )
+        from evsafe.algos.extractors import env_layout_kwargs
+
+        policy = {"sac": SharedChargerSACPolicy, "sacl": SharedChargerSACLagrangianPolicy}[config.algo]
+        policy_kwargs.update(env_layout_kwargs(env), hidden=config.train.features_hidden)
+    elif config.train.features != "flat":
         from evsafe.algos.extractors import station_features_kwargs
 
         policy_kwargs.update(station_features_kwargs(env, config.train.features, hidden=config.train.features_hidden))
@@ -151,7 +161,7 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
         sigma = float(extra["action_noise_sigma"])
         n_act = int(np.prod(env.action_space.shape))
         common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
-    return spec.model_class()("MlpPolicy", **common, **params)
+    return spec.model_class()(policy, **common, **params)
 
 
 class EpisodeMetricsCallback(BaseCallback):
