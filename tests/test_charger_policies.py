@@ -97,6 +97,10 @@ def test_learns_saves_and_loads(env, tmp_path, cls, policy):
     np.testing.assert_array_equal(a, b)
     if cls is SACLagrangian:
         assert type(loaded.cost_critic).__name__ == "PooledChargerCritic"
+    # the policy on its own (SB3's BasePolicy.save / load: its constructor parameters)
+    model.policy.save(tmp_path / "policy.pt")
+    alone = policy.load(tmp_path / "policy.pt", device="cpu")
+    np.testing.assert_array_equal(alone.predict(obs, deterministic=True)[0], a)
 
 
 def test_wrong_action_layout_refused():

@@ -217,7 +217,8 @@ def deadline_power_kw(
     ``p_must`` in every remaining step reaches the target whenever charging at full power from
     now on would, so under this mapping no action sequence leaves demand unmet that the
     physics could have met. Charging above the target (to store PV for a later V2G discharge)
-    is not reachable in this mode; use ``action_mode="power"`` for it.
+    is not reachable in this mode; :func:`deadline_store_power_kw` (``action_mode="deadline_store"``)
+    and ``action_mode="power"`` allow it.
 
     Args:
         action: charger actions in ``[-1, 1]``, shape ``(n_ch,)`` (clipped by the caller).

@@ -23,10 +23,11 @@ class EnergyCreditReward(gym.Wrapper):
 
     The credit changes the optimal policy only through the total battery energy change of a
     day: it is ``kappa^ref`` times the energy each EV takes home minus the energy it arrived
-    with. In the ``deadline`` action modes every EV that can reach its target leaves with
-    exactly its target (``deadline_g2v`` never charges above it; ``deadline`` can discharge
-    below it only as far as charging later still reaches it), so the credit is a constant of
-    the day and the optimum is unchanged. In ``power`` mode it rewards charging above the
+    with. In the ``deadline`` and ``deadline_g2v`` action modes every EV that can reach its
+    target leaves with exactly its target (``deadline_g2v`` never charges above it; ``deadline``
+    can discharge below it only as far as charging later still reaches it), so the credit is a
+    constant of the day and the optimum is unchanged; not in ``deadline_store``, which can
+    charge above the target (use ``cap_at_target`` there, below). In ``power`` mode it rewards charging above the
     target when ``kappa^ref`` exceeds the price, so use it there with care.
 
     ``cap_at_target=True`` credits only energy below each EV's target: ``kappa^ref x sum_i

@@ -252,12 +252,13 @@ class TrainConfig:
             ``"charger_shared"`` (:mod:`evsafe.algos.charger_policies`, SAC and SACL with one
             action per charger only): one actor network shared by every charger and critics
             that pool each charger's features and action per station.
-        features_hidden: width of the station-pooling encoder (units per layer and per station;
-            not used by ``"station_summary"``).
+        features_hidden: width of the station-pooling encoder (units per layer and per station)
+            and of ``"charger_shared"``'s per-charger networks; not used by ``"station_summary"``.
         vec_env: how the ``n_envs`` copies are stepped: ``"dummy"`` (SB3 ``DummyVecEnv`` of
             wrapped ``EVChargingGridEnv``s), ``"batched"`` (:class:`evsafe.envs.BatchedEVChargingGrid`,
             array-stepped, the same transitions; not with the safety filter) or ``"auto"``
-            (batched when ``n_envs > 1`` and the filter is off, else dummy).
+            (batched when ``n_envs > 1``, the filter is off and ``env.action_mode`` is not
+            ``"deadline_store"``, else dummy).
     """
 
     episodes: int = 200
