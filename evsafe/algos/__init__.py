@@ -15,10 +15,12 @@ from evsafe.algos.buffers import (
     CostReplayBufferSamples,
 )
 from evsafe.algos.callbacks import CostEvalCallback
+from evsafe.algos.charger_policies import SharedChargerSACLagrangianPolicy, SharedChargerSACPolicy
 from evsafe.algos.cost_penalty import CostPenaltyReward
 from evsafe.algos.extractors import (
     StationPoolingExtractor,
     StationSummaryExtractor,
+    env_layout_kwargs,
     station_features_kwargs,
     station_pooling_kwargs,
 )
@@ -41,9 +43,12 @@ __all__ = [
     "MultiInputPolicy",
     "SACLagrangian",
     "SACLagrangianPolicy",
+    "SharedChargerSACLagrangianPolicy",
+    "SharedChargerSACPolicy",
     "StationPoolingExtractor",
     "StationSummaryExtractor",
     "TradeoffCMDP",
+    "env_layout_kwargs",
     "station_features_kwargs",
     "station_pooling_kwargs",
 ]
