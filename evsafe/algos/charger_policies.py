@@ -60,13 +60,14 @@ class _ChargerContext(nn.Module):
         self.n_chargers, self.n_stations = layout.n_chargers, layout.n_stations
         self.dim = 2 * layout.n_features + layout.n_global
 
-    def forward(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """``(context (B, n_ch, dim), connected (B, n_ch))``."""
+    def forward(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """``(context (B, n_ch, dim), connected (B, n_ch), global entries (B, n_global))``."""
         obs = obs.flatten(1).float()
         x = obs[:, self.charger_idx]  # (B, n_ch, n_f)
         station_mean = th.einsum("sc,bcf->bsf", self.pool, x)[:, self.charger_station]  # (B, n_ch, n_f)
-        glob = obs[:, self.global_idx].unsqueeze(1).expand(-1, self.n_chargers, -1)
-        return th.cat([x, station_mean, glob], dim=2), obs[:, self.connected_idx]
+        glob = obs[:, self.global_idx]
+        context = th.cat([x, station_mean, glob.unsqueeze(1).expand(-1, self.n_chargers, -1)], dim=2)
+        return context, obs[:, self.connected_idx], glob
 
 
 class SharedChargerActor(Actor):
@@ -96,7 +97,7 @@ class SharedChargerActor(Actor):
 
     def get_action_dist_params(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor, dict[str, th.Tensor]]:
         """Mean and log-std per charger, each ``(B, n_chargers)``."""
-        ctx, _ = self.context(self.extract_features(obs, self.features_extractor))
+        ctx, _, _ = self.context(self.extract_features(obs, self.features_extractor))
         latent = self.latent_pi(ctx)  # (B, n_ch, hidden)
         mean = self.mu(latent).squeeze(-1)
         log_std = th.clamp(self.log_std(latent).squeeze(-1), LOG_STD_MIN, LOG_STD_MAX)
@@ -135,15 +136,13 @@ class PooledChargerCritic(ContinuousCritic):
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         with th.set_grad_enabled(not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        ctx, connected = self.context(features)
-        glob = features.flatten(1).float()[:, self.context.global_idx]
+        ctx, connected, glob = self.context(features)
         return tuple(self._q(i, ctx, connected, glob, actions) for i in range(self.n_critics))
 
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         with th.no_grad():
             features = self.extract_features(obs, self.features_extractor)
-        ctx, connected = self.context(features)
-        return self._q(0, ctx, connected, features.flatten(1).float()[:, self.context.global_idx], actions)
+        return self._q(0, *self.context(features), actions)
 
 
 class _SharedChargerNetworks:

@@ -233,6 +233,26 @@ def deadline_power_kw(
         ``(p_kw, p_must_kw)``: applied power per charger (within ``[lower_kw, upper_kw]``) and the
         least charging power ``p_must`` (the ``a = 0`` anchor), kW.
     """
+    p_v2g, p_must, p_fast = deadline_anchors_kw(e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
+                                                eta_ch, eta_dis, dt_h)
+    p = np.where(action >= 0.0, p_must + action * (p_fast - p_must), p_must + action * (p_must - p_v2g))
+    return p, p_must
+
+
+def deadline_anchors_kw(
+    e_kwh: np.ndarray,
+    e_target_kwh: np.ndarray,
+    steps_left: np.ndarray,
+    lower_kw: np.ndarray,
+    upper_kw: np.ndarray,
+    charge_kw: np.ndarray,
+    eta_ch: np.ndarray,
+    eta_dis: np.ndarray,
+    dt_h: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three anchor powers of :func:`deadline_power_kw`, kW, each ``(n_ch,)``: ``(p_v2g,
+    p_must, p_fast)`` (its ``a = -1``, ``0`` and ``+1``), ``lower_kw <= p_v2g <= p_must <= p_fast
+    <= upper_kw``. Arguments as :func:`deadline_power_kw`."""
     later_kwh = (steps_left - 1) * charge_kw * eta_ch * dt_h
     slack_kwh = later_kwh + e_kwh - e_target_kwh  # > 0: energy that may be given away (V2G)
     p_must = np.clip(-slack_kwh / (eta_ch * dt_h), 0.0, None)
@@ -241,8 +261,7 @@ def deadline_power_kw(
     p_must = np.minimum(np.maximum(p_must, lower_kw), upper_kw)
     p_v2g = np.minimum(np.maximum(p_v2g, lower_kw), p_must)
     p_fast = np.minimum(np.maximum(p_fast, p_must), upper_kw)
-    p = np.where(action >= 0.0, p_must + action * (p_fast - p_must), p_must + action * (p_must - p_v2g))
-    return p, p_must
+    return p_v2g, p_must, p_fast
 
 
 def deadline_store_power_kw(
@@ -276,11 +295,10 @@ def deadline_store_power_kw(
 
     Args and returns: as :func:`deadline_power_kw` (``action`` in ``[-1, 1]``, clipped by the caller).
     """
-    half = np.full_like(np.asarray(action, dtype=np.float64), 1.0)
-    p_fast, p_must = deadline_power_kw(half, e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
-                                       eta_ch, eta_dis, dt_h)
-    p_v2g, _ = deadline_power_kw(-half, e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
-                                 eta_ch, eta_dis, dt_h)
+    v2g, p_must, fast = deadline_anchors_kw(e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
+                                            eta_ch, eta_dis, dt_h)
+    # deadline's a = +1 and a = -1 powers as deadline_power_kw computes them (the same floats)
+    p_fast, p_v2g = p_must + (fast - p_must), p_must - (p_must - v2g)
     p = np.where(action >= 0.0, p_fast + action * (upper_kw - p_fast),
                  np.where(action >= -0.5, p_fast + (-2.0 * action) * (p_must - p_fast),
                           p_must + (-2.0 * action - 1.0) * (p_v2g - p_must)))
