@@ -12,7 +12,7 @@
 
 ``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
 ``evaluate`` / ``baseline`` changes it) with LinDistFlow's VVN / VVA beside. ``--preset`` picks the
-scenario preset (``stressed``, the default, ``stressed_spot`` or ``paper``; evsafe.data.presets).
+scenario preset (``stressed_spot``, the default, ``stressed`` or ``paper``; evsafe.data.presets).
 ``--safety-filter`` puts the voltage safety filter (evsafe.safety, docs/safety.md) between the policy
 and the grid, with the config's ``safety_filter:`` settings: in training (``train``), at evaluation
 (``evaluate``: default as the run trained; ``baseline``). ``train``, ``evaluate``, ``baseline`` and ``reproduce`` show a progress bar on stderr (``--no-progress`` hides
@@ -128,7 +128,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 def _add_preset(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=PRESET_NAMES,
-                   help="scenario preset: station layout, base-load level and buy tariff (default: the config's, else stressed)")
+                   help="scenario preset: station layout, base-load level and buy tariff (default: the config's, else stressed_spot)")
 
 
 def _config(args: argparse.Namespace) -> ExperimentConfig:

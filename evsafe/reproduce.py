@@ -99,7 +99,7 @@ class ReproduceOptions:
         episodes: override of the training episodes of every run.
         beta_sweep: also train SACL at beta in {0, 0.5, 1} for Fig. 4.
         data_dir: real-data folder (``None``: embedded default scenarios).
-        preset: scenario preset (``None``: the config's, by default ``"stressed"``).
+        preset: scenario preset (``None``: the config's, by default ``"stressed_spot"``).
         progress: show a bar of finished sweep runs (training runs and reference-policy evaluations) on stderr (local backend).
         safety_filter: also evaluate every learner run, ``uncontrolled`` and ``rule_based`` behind
             the voltage safety filter (the config's ``safety_filter`` settings) for the ``+filter`` rows.

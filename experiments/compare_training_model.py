@@ -2,7 +2,7 @@
 
 Trains one algorithm (default SACL) with the built-in settings at the same budget under each
 training voltage model (``env.voltage_model``: ``lindistflow`` and ``ac``) for ``--seeds``
-seeds on the default preset, evaluates every run on the test days under exact AC (the judge;
+seeds on the default preset (``--preset`` picks another), evaluates every run on the test days under exact AC (the judge;
 LinDistFlow columns beside) and prints mean ± std over seeds per training model. SACL's
 budget ``cost_limit_fraction`` is resolved under each run's own training model, so each learner
 is asked to be safe in the model it sees.
@@ -13,7 +13,7 @@ settings (``runs/ac/sacl_seed<k>`` -> ``<reproduce out>/runs/sacl_seed<k>_beta0.
 
 Usage::
 
-    python experiments/compare_training_model.py [--algo sacl] [--seeds 5] [--workers 2] [--out results/training_model]
+    python experiments/compare_training_model.py [--algo sacl] [--seeds 5] [--workers 2] [--preset P] [--out results/training_model]
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from evsafe.data.presets import PRESET_NAMES
 from evsafe.reproduce import RunSpec, _run_with_retry, available_cores
 from evsafe.sweep import map_runs
 from evsafe.training.config import ALGOS, ExperimentConfig, with_overrides
@@ -38,6 +39,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=available_cores())
     parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS),
                         help="training models to train now (the table shows every model with runs in --out)")
+    parser.add_argument("--preset", choices=PRESET_NAMES, default=None,
+                        help="scenario preset (default: the built-in data.preset)")
     parser.add_argument("--out", default="results/training_model")
     args = parser.parse_args()
     out = Path(args.out)
@@ -45,7 +48,7 @@ def main() -> None:
     specs = []
     for model in args.models:
         for seed in range(args.seeds):
-            config = with_overrides(base, algo=args.algo, seed=seed, voltage_model=model,
+            config = with_overrides(base, algo=args.algo, seed=seed, voltage_model=model, preset=args.preset,
                                     source=f"{args.algo} seed {seed} trained under {model}")
             run_dir = (out / "runs" / model / f"{args.algo}_seed{seed}").resolve()
             specs.append(RunSpec(args.algo, seed, float(config.env.beta), config.to_dict(), str(run_dir)))

@@ -5,7 +5,7 @@
 # env: fields of evsafe.envs.EVChargingGridConfig beyond the paper's defaults (beta 0.5, limits
 # 0.95 / 1.05 p.u., sigma 3.0 AUD/kWh): evsafe's training formulation (docs/tuning.md), trained
 # under exact AC (voltage_model: ac, the judge of every table); data.preset: the scenario preset
-# (stressed: where safety binds, docs/calibration.md); sacl's cost_limit_fraction: the daily
+# (stressed_spot: where safety binds and costs, docs/calibration.md); sacl's cost_limit_fraction: the daily
 # safety-cost budget as a fraction of uncontrolled charging's at the run's beta;
 # train in episodes of one day (96 steps of 0.25 h) over all n_envs copies; energy credit in AUD/kWh.
 # data.validation_days: carved from the train days; train.select_model: validation keeps the policy
@@ -36,7 +36,7 @@ data:
   sessions: null
   prices: null
   solar: null
-  preset: stressed
+  preset: stressed_spot
   n_days: null
   split_seed: 0
   validation_days: 12

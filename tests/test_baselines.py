@@ -81,7 +81,7 @@ def test_relaxed_exclusivity_is_enforced_when_burning_energy_pays():
 def default_results():
     from evsafe.data import ScenarioSet
 
-    scenarios = ScenarioSet.default(seed=0, n_days=15)  # the stressed preset, 3 test days
+    scenarios = ScenarioSet.default(seed=0, n_days=15, preset="stressed")  # 3 test days (TOU: the spot oracle is slower)
     days = None  # every test day
     orc = oracle()
     res = {

@@ -16,7 +16,7 @@ from evsafe.training.run import resolved_cost_limit, train
 
 @pytest.fixture(scope="module")
 def scenarios() -> ScenarioSet:
-    return ScenarioSet.default(seed=0, n_days=5)  # 4 train + 1 test days of the stressed preset
+    return ScenarioSet.default(seed=0, n_days=5, preset="stressed")  # 4 train + 1 test days of the stressed preset
 
 
 def test_budget_is_the_fraction_of_uncontrolled_cost_at_every_beta(scenarios):

@@ -169,7 +169,10 @@ def test_default_builds_without_network_or_files(monkeypatch):
     monkeypatch.setattr(socket, "socket", no_network)
     ss = ScenarioSet.default(seed=0)
     assert len(ss.train) == 60 and len(ss.test) == 15 and ss.dt_h == 0.25
-    assert ss.stations == PRESETS["stressed"].stations and "preset 'stressed'" in ss.source
+    assert ss.stations == PRESETS["stressed_spot"].stations and "preset 'stressed_spot'" in ss.source
+    # the default buys at the spot pass-through tariff: each step's wholesale price plus 0.12 AUD/kWh
+    day = ss.train[0]
+    np.testing.assert_allclose(day.buy_aud_per_kwh, day.sell_aud_per_kwh + 0.12, rtol=0, atol=1e-12)
     for s in ss.train[:5]:
         assert s.n_steps == 96 and s.n_stations == 4
         assert s.base_load_multiplier.max() == pytest.approx(DEFAULT_PEAK_LOAD_MULTIPLIER)
@@ -193,7 +196,7 @@ def test_presets_are_the_documented_layouts():
     assert spot.stations == stressed.stations and spot.peak_load_multiplier == stressed.peak_load_multiplier
     assert spot.tariff == SpotPassThroughTariff(adder_aud_per_kwh=0.12)
     assert paper.tariff == stressed.tariff == TOUTariff()
-    assert DEFAULT_PRESET == "stressed" and paper.peak_load_multiplier == stressed.peak_load_multiplier == 0.59
+    assert DEFAULT_PRESET == "stressed_spot" and paper.peak_load_multiplier == stressed.peak_load_multiplier == 0.59
     with pytest.raises(ValueError, match="preset must be one of"):
         ScenarioSet.default(preset="nope")
     # an explicit layout replaces the preset's

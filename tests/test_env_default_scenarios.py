@@ -35,7 +35,7 @@ def _policy_day_vvn(env, split, day, charger_action):
 def test_env_defaults_to_scenarioset_default():
     env = gym.make("evsafe/EVChargingGrid-v0", scenario_seed=0)
     base = env.unwrapped
-    assert base.scenarios.source.startswith("embedded default, preset 'stressed', seed 0")
+    assert base.scenarios.source.startswith("embedded default, preset 'stressed_spot', seed 0")
     assert base.stations == base.scenarios.stations
     obs, info = env.reset(seed=0)
     assert info["split"] == "train" and info["day"].startswith("default-")

@@ -235,7 +235,7 @@ def test_network_base_load_hand_checked_against_the_csv():
     from evsafe.grid.network import base_load_kw
 
     net = load_network("1-MV-semiurb--0-sw")
-    day = ScenarioSet.default(seed=0, n_days=2).train[0]  # preset stressed: daily normalisation, peak 0.59
+    day = ScenarioSet.default(seed=0, n_days=2, preset="stressed").train[0]  # daily normalisation, peak 0.59
     d, t = day.simbench_day, 75  # 18:45
     assert day.name == f"default-{np.datetime64('2016-01-01') + d}"
     buses, counts = np.unique(net.load_bus, return_counts=True)

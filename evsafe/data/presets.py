@@ -5,13 +5,14 @@ how many chargers they have, who plugs in (workplace or residential sessions) an
 base-load level of the feeder, and the buy tariff. All presets use the paper's network (pandapower
 ``case33bw``), its 22 kW bidirectional chargers and the ACN-fitted sessions and AEMO-fitted
 prices; ``paper`` and ``stressed`` its TOU tariff. docs/calibration.md measures them under exact AC
-(``experiments/calibrate_presets.py``).
+(``experiments/calibrate_presets.py``). The default is ``stressed_spot``, the one preset that meets
+all four calibration targets there.
 
 ``"paper"``
     The paper's layout exactly (section V): 4 workplace stations at buses 8, 12, 22, 30 with
     5 x 22 kW V2G chargers and 13 kWp PV each. Safety barely binds on it: the stations sit on
     strong buses and the workplace sessions charge in the morning, away from the evening peak.
-``"stressed"`` (the default)
+``"stressed"``
     The same network with the stations where a feeder is weakest: at the far ends of its two
     long branches (buses 16 and 17 of the main feeder, 31 and 32 of the lateral from bus 5), a
     workplace car park (buses 16, 31) next to a residential block (buses 17, 32) at each end,
@@ -25,7 +26,7 @@ prices; ``paper`` and ``stressed`` its TOU tariff. docs/calibration.md measures 
     the train days, 14.5 on the test days; 40 chargers 32.0 and 27.5; docs/calibration.md).
     Under its TOU tariff the perfect-foresight plan respects the limits almost for free (price
     of safety 0.008 % on the test days).
-``"stressed_spot"``
+``"stressed_spot"`` (the default)
     ``stressed`` under a spot pass-through buy tariff
     (:class:`~evsafe.data.tariffs.SpotPassThroughTariff`: each step's wholesale price plus
     0.12 AUD/kWh), every other input the same. Its negative midday prices pay the plan to draw
@@ -98,7 +99,7 @@ PRESETS: dict[str, ScenarioPreset] = {
 PRESET_NAMES: tuple[str, ...] = tuple(PRESETS)
 #: The preset of ``ScenarioSet.default()``, the env's default scenarios and ``evsafe reproduce``:
 #: the one that meets the calibration targets of docs/calibration.md.
-DEFAULT_PRESET = "stressed"
+DEFAULT_PRESET = "stressed_spot"
 
 
 def get_preset(name: str) -> ScenarioPreset:

@@ -1,7 +1,7 @@
 """Reproducible train / test sets of day scenarios, from the embedded default or from files.
 
 Embedded default (:meth:`ScenarioSet.default`, no files, no network), on the station layout
-and base-load level of a preset (:mod:`evsafe.data.presets`, default ``"stressed"``): ``n_days`` distinct
+and base-load level of a preset (:mod:`evsafe.data.presets`, default ``"stressed_spot"``): ``n_days`` distinct
 days of the SimBench year 2016 drawn with the seed; each day takes its base-load
 multiplier and PV from SimBench (same calendar day), EV sessions from the ACN-fitted
 :class:`~evsafe.data.session_model.SessionModel` (weekday/weekend of that date), the

@@ -124,8 +124,8 @@ class EVChargingGridConfig:
             0.5 x 12,000 / (60 x 3,000) = 0.033 AUD per kWh of battery throughput.
         scenario_seed: seed of the scenario set (day generation and train/test split).
         preset: scenario preset of the embedded default / file scenario set
-            (:data:`evsafe.data.presets.PRESET_NAMES`; default ``"stressed"``, the one where
-            safety binds, docs/calibration.md); its station layout is the env's when neither
+            (:data:`evsafe.data.presets.PRESET_NAMES`; default ``"stressed_spot"``, the one that
+            meets the calibration targets of docs/calibration.md); its station layout is the env's when neither
             ``stations`` nor a scenario set gives one.
         dt_h: step length for the default / file scenario set, hours (default
             :data:`evsafe.data.DEFAULT_DT_H`, 0.25 h).

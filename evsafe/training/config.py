@@ -154,9 +154,11 @@ class DataConfig:
             ``elia/*.csv``); any of the three that is missing falls back to the default.
         sessions, prices, solar: explicit files (override ``dir``).
         preset: scenario preset (:mod:`evsafe.data.presets`): station layout and base-load
-            level (and buy tariff); ``"stressed"`` (default, where safety binds), ``"stressed_spot"``
-            (the same layout under a spot pass-through tariff, where respecting the limits also
-            costs the perfect-foresight plan) or ``"paper"`` (the paper's layout).
+            level (and buy tariff); ``"stressed_spot"`` (default: the stressed layout under a spot
+            pass-through tariff, where safety binds and respecting the limits costs the
+            perfect-foresight plan 13.2 %), ``"stressed"`` (the same layout under the TOU
+            tariff, where the limits bind but cost the plan almost nothing) or ``"paper"`` (the
+            paper's layout).
             ``env.stations``, when given, replaces the preset's layout.
         n_days: number of days of the embedded default (``None``: 75, i.e. 60 train + 15 test);
             a smaller set makes smoke runs and tests fast. Not used with data files.
