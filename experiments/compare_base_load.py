@@ -1,6 +1,6 @@
 """Base load ``mix`` against ``network`` (each load's own SimBench profile) on the SimBench nets.
 
-For every day of ``ScenarioSet.default(seed=0)`` (75 days, preset ``stressed``: daily
+For every day of ``ScenarioSet.default(seed=0)`` (75 days, the stressed layout: daily
 normalisation, peak multiplier 0.59): the feeder's daily energy (MWh) and peak (MW, quarter-hour),
 and the idle network's minimum voltage (p.u., exact AC, lightsim2grid) and AC-violating bus-steps
 (outside [0.95, 1.05] p.u.), under ``base_load: mix`` and ``base_load: network``

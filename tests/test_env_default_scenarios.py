@@ -54,7 +54,7 @@ def test_uncontrolled_charging_violates_idle_does_not_under_default_model(scenar
 
 
 def test_uncontrolled_vs_idle_under_ac_and_base_case(scenarios):
-    """Exact AC on every default (stressed) test day: uncontrolled charging never has fewer
+    """Exact AC on every default test day (the stressed layout): uncontrolled charging never has fewer
     violations than idle; idle never has more than the base load alone (no EV, no PV) computed
     directly with LightSimAC; and the preset's calibration targets hold (docs/calibration.md):
     idle at most 0.5 violating bus-steps per day, uncontrolled charging at least 20."""
