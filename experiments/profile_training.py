@@ -2,7 +2,7 @@
 
     python experiments/profile_training.py [--algo sacl] [--episodes 40] [--eval-every 20] [--vec-env auto]
 
-Trains the built-in settings (stressed preset, exact AC) for ``--episodes`` days into a temporary
+Trains the built-in settings (the default preset ``stressed_spot``, exact AC) for ``--episodes`` days into a temporary
 folder under :mod:`cProfile` and prints the cumulative seconds of SB3's ``train`` (the gradient
 steps), ``collect_rollouts`` (env steps and the actions to take them) and evsafe's
 ``evaluate`` (the learning-curve and validation evaluations), with the number of calls.

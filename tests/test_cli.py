@@ -224,7 +224,8 @@ def test_baseline_preset_and_ac_judge(tmp_path, capsys):
     lin = pd.read_csv(tmp_path / "l" / "days.csv")
     table = (tmp_path / "s" / "table.md").read_text()
     assert "VVN LinDistFlow" in table and "| ac |" in table
-    # the stressed preset's 160 chargers draw far more than the paper's 20, and violate far more under AC
+    # the default (stressed_spot: the stressed layout) has 160 chargers: they draw far more than the paper's 20, and
+    # violate far more under AC
     assert stressed["bought_kwh"].sum() > 4 * paper["bought_kwh"].sum()
     assert stressed["vvn"].sum() >= 20 * len(stressed) > paper["vvn"].sum()
     np.testing.assert_array_equal(stressed["vvn_lindistflow"], lin["vvn"])
