@@ -4,7 +4,7 @@ The sweep's own run code (``evsafe.reproduce.run_one``: the built-in settings of
 experiments/table1.yaml, model selection on the validation days, the 15 test days judged under
 exact AC, and again behind the safety filter) for seeds beyond the sweep's five, in a process pool:
 
-    python experiments/extra_seeds.py OUT --sweep docs/results/table1_stressed --algos sacl,sac --seeds 5-9
+    python experiments/extra_seeds.py OUT --sweep docs/results/table1_stressed --algos sacl,sac --seeds 5-9 --preset stressed
     python experiments/extra_seeds.py OUT --algos sacl --seeds 0-4 --cost-limit-fraction 0.1   # another SACL budget
 
 Writes ``OUT/runs/<algo>_seed<k>_beta0.5/`` and one ``OUT/row_<run>.csv`` per run (the columns
@@ -26,6 +26,7 @@ from pathlib import Path
 import pandas as pd
 from scipy import stats
 
+from evsafe.data.presets import PRESET_NAMES
 from evsafe.reproduce import run_one, sweep_specs
 from evsafe.sweep import map_runs
 from evsafe.training.config import ALGOS, ExperimentConfig, with_overrides
@@ -74,6 +75,8 @@ def main() -> None:
     parser.add_argument("--algos", default="sacl,sac")
     parser.add_argument("--seeds", default="5-9", help="'5-9' or '5,6,7'")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--preset", choices=PRESET_NAMES, default=None,
+                        help="scenario preset (default: the built-in data.preset; the 10-seed table of the README is --preset stressed)")
     parser.add_argument("--cost-limit-fraction", type=float, default=None,
                         help="SACL's algos.sacl.cost_limit_fraction (default: the built-in one)")
     args = parser.parse_args()
@@ -81,7 +84,7 @@ def main() -> None:
     unknown = [a for a in algos if a not in ALGOS]
     if unknown:
         raise SystemExit(f"--algos: unknown {unknown}; choose from {ALGOS}")
-    base = ExperimentConfig()
+    base = ExperimentConfig() if args.preset is None else with_overrides(ExperimentConfig(), preset=args.preset)
     if args.cost_limit_fraction is not None:
         base = with_overrides(base, algo_params={"sacl": {"cost_limit_fraction": args.cost_limit_fraction}})
     specs = [s for s in sweep_specs(base, max(seeds) + 1, False, args.out, 0, evaluate_filtered=True)

@@ -31,9 +31,10 @@ RULE = {"n_stations": 20, "chargers_per_station": 5, "placement": "weakest"}
 def _config(network: str, algo: str, episodes: int):
     from evsafe.training.config import ExperimentConfig, with_overrides
 
+    # preset "stressed": the TOU buy tariff these runs were measured under (the station layout is RULE)
     return with_overrides(ExperimentConfig(), algo=algo, seed=0, episodes=episodes,
                           env={"network": network, "stations": RULE},
-                          data={"n_days": 20, "validation_days": 0},
+                          data={"n_days": 20, "validation_days": 0, "preset": "stressed"},
                           train={"n_envs": 2, "eval_every_episodes": 0, "select_model": "final"},
                           algo_params={algo: {"learning_starts": 96, "batch_size": 64}})
 
