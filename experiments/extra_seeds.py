@@ -84,7 +84,7 @@ def main() -> None:
     unknown = [a for a in algos if a not in ALGOS]
     if unknown:
         raise SystemExit(f"--algos: unknown {unknown}; choose from {ALGOS}")
-    base = ExperimentConfig() if args.preset is None else with_overrides(ExperimentConfig(), preset=args.preset)
+    base = with_overrides(ExperimentConfig(), preset=args.preset, source="extra_seeds")  # preset None keeps the built-in
     if args.cost_limit_fraction is not None:
         base = with_overrides(base, algo_params={"sacl": {"cost_limit_fraction": args.cost_limit_fraction}})
     specs = [s for s in sweep_specs(base, max(seeds) + 1, False, args.out, 0, evaluate_filtered=True)
