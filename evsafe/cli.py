@@ -2,7 +2,7 @@
 
     evsafe train --algo sacl|sac|ddpg [--config FILE] [--seed N] [--timesteps N | --episodes N] [--preset P]
                  [--beta B] [--voltage-model lindistflow|ac] [--safety-filter] [--data-dir DIR] [--out DIR]
-                 [--network NAME] [--n-envs K] [--resume RUN_DIR]
+                 [--network NAME] [--n-envs K] [--base none|mpc|rule_based|uncontrolled] [--resume RUN_DIR]
     evsafe evaluate RUN_DIR|MODEL [--voltage-model ...] [--safety-filter | --no-safety-filter] [--out DIR] [--no-progress]
     evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P] [--network NAME]
                     [--voltage-model ...] [--safety-filter] [--data-dir DIR] [--out DIR] [--no-progress]
@@ -33,7 +33,13 @@ from evsafe.data.presets import PRESET_NAMES
 from evsafe.evaluation import BASELINE_POLICIES
 from evsafe.grid.network import NETWORK_NAMES
 from evsafe.grid.voltage import TRAINING_VOLTAGE_MODELS, VOLTAGE_MODELS
-from evsafe.training.config import ALGOS, ExperimentConfig, load_config, with_overrides
+from evsafe.training.config import (
+    ALGOS,
+    RESIDUAL_BASES,
+    ExperimentConfig,
+    load_config,
+    with_overrides,
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -63,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, metavar="K",
                    help="env copies stepped together (train.n_envs; K > 1 steps them in one "
                         "BatchedEVChargingGrid unless train.vec_env says otherwise or the safety filter is on)")
+    p.add_argument("--base", choices=RESIDUAL_BASES,
+                   help="train a residual learner on this reference policy (train.base: one correction per station "
+                        "on the base's charger powers, the untrained policy is the base; default: the config's, none)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -140,7 +149,8 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
         data_dir=getattr(args, "data_dir", None), preset=getattr(args, "preset", None),
         safety_filter=({} if getattr(args, "safety_filter", None) is None else {"enabled": bool(args.safety_filter)}),
         env=({} if getattr(args, "network", None) is None else {"network": args.network}),
-        train=({} if getattr(args, "n_envs", None) is None else {"n_envs": args.n_envs}),
+        train={**({} if getattr(args, "n_envs", None) is None else {"n_envs": args.n_envs}),
+               **({} if getattr(args, "base", None) is None else {"base": args.base})},
         source=args.config or "command line")
 
 

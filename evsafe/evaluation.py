@@ -55,6 +55,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import pandas as pd
 
+from evsafe.baselines import REFERENCE_POLICY_NAMES, reference_policy
+
 #: Day-row metric columns, in report order.
 DAY_METRICS: tuple[str, ...] = (
     "cost_aud", "energy_cost_aud", "degradation_cost_aud", "unmet_penalty_aud", "unfinished_kwh",
@@ -327,7 +329,12 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     filter with those settings (``evaluate_baseline`` takes the same values). Filtered, the default folder's last
     part gets ``_filter`` appended (``evaluation/ac_filter``) and the table row is ``<algo>+filter``.
     """
-    from evsafe.training.builders import build_scenarios, env_config, load_model
+    from evsafe.training.builders import (
+        build_scenarios,
+        load_model,
+        system_env_config,
+        wrap_residual,
+    )
     from evsafe.training.config import load_config
 
     path = Path(run)
@@ -343,8 +350,8 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     model = load_model(path)
     scenarios = build_scenarios(config, carve=days == "validation")
     flt = run_filter_config(config, safety_filter)
-    result = evaluate(model, scenarios, voltage_model=voltage_model, record_steps=record_steps,
-                      progress=progress, safety_filter=flt, config=env_config(config))
+    env = wrap_residual(make_eval_env(scenarios, voltage_model, config=system_env_config(config)), config)
+    result = evaluate(model, env=env, record_steps=record_steps, progress=progress, safety_filter=flt)
     suffix = "_filter" if flt is not None else ""
     default_out = run_dir / "evaluation" / ("validation" if days == "validation" else "") / f"{result.voltage_model}{suffix}"
     out = Path(out_dir) if out_dir is not None else default_out
@@ -369,25 +376,12 @@ def run_filter_config(config, safety_filter):
 
 #: Names :func:`baseline_policy` accepts (``oracle``: AC-safe; ``oracle_lindistflow``: the
 #: paper's LinDistFlow-safe LP; ``oracle_unconstrained``: no voltage limits, the cost floor).
-BASELINE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based", "mpc", "oracle", "oracle_lindistflow",
-                                      "oracle_unconstrained")
+BASELINE_POLICIES: tuple[str, ...] = REFERENCE_POLICY_NAMES
 
 
 def baseline_policy(name: str):
-    """The reference policy called ``name`` (one of :data:`BASELINE_POLICIES`)."""
-    from evsafe import baselines
-
-    factories = {
-        "uncontrolled": baselines.uncontrolled,
-        "rule_based": baselines.rule_based,
-        "mpc": baselines.mpc,
-        "oracle": baselines.oracle,
-        "oracle_lindistflow": lambda: baselines.oracle(voltage_model="lindistflow"),
-        "oracle_unconstrained": lambda: baselines.oracle(voltage_limits=False),
-    }
-    if name not in factories:
-        raise ValueError(f"unknown reference policy {name!r}; choose one of {', '.join(factories)}")
-    return factories[name]()
+    """The reference policy called ``name`` (one of :data:`BASELINE_POLICIES`; :func:`evsafe.baselines.reference_policy`)."""
+    return reference_policy(name)
 
 
 def evaluate_baseline(name: str, config, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, out_dir: str | Path | None = None,

@@ -33,7 +33,7 @@ from torch import nn
 #: Observation blocks with three entries per charger (``EVChargingGridEnv.obs_slices``).
 CHARGER_BLOCKS: tuple[str, ...] = ("chargers", "chargers_extended")
 #: Observation blocks passed on unchanged.
-GLOBAL_BLOCKS: tuple[str, ...] = ("pv", "prices", "voltages", "time", "tou_ahead")
+GLOBAL_BLOCKS: tuple[str, ...] = ("pv", "prices", "voltages", "time", "tou_ahead", "base_action")
 #: Features per charger per block.
 FEATURES_PER_CHARGER_BLOCK = 3
 
@@ -267,9 +267,8 @@ def env_layout_kwargs(env: Any) -> dict[str, Any]:
     if hasattr(env, "get_attr"):  # a VecEnv: every copy has the same layout
         charger_station = env.get_attr("charger_station", indices=[0])[0]
         obs_slices = env.get_attr("obs_slices", indices=[0])[0]
-    else:
-        base = env.unwrapped
-        charger_station, obs_slices = base.charger_station, base.obs_slices
+    else:  # the outermost wrapper that has them (a residual wrapper adds a block)
+        charger_station, obs_slices = env.get_wrapper_attr("charger_station"), env.get_wrapper_attr("obs_slices")
     return {"charger_station": [int(s) for s in np.asarray(charger_station).reshape(-1)],
             "obs_slices": {name: [int(s.start), int(s.stop)] for name, s in obs_slices.items()}}
 

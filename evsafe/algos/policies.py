@@ -130,3 +130,27 @@ class MultiInputPolicy(SACLagrangianPolicy):
             features_extractor_class=features_extractor_class,
             **kwargs,
         )
+
+
+def zero_actor_output(model: Any) -> None:
+    """Set the weights and bias of the actor's output layer (the mean action's ``Linear``) to zero,
+    in place, so the deterministic action of every observation is 0 (``tanh(0)`` for SAC / SACL,
+    the last ``Linear`` before DDPG's ``Tanh``); the target actor, where there is one, is synced.
+
+    A residual learner (:class:`evsafe.envs.ResidualAction`) then starts as its base.
+
+    Raises:
+        ValueError: the model's actor has no ``mu`` output layer of that form.
+    """
+    mu = getattr(getattr(model, "actor", None), "mu", None)
+    layer = mu
+    if isinstance(mu, th.nn.Sequential):
+        linears = [m for m in mu if isinstance(m, th.nn.Linear)]
+        layer = linears[-1] if linears else None
+    if not isinstance(layer, th.nn.Linear):
+        raise ValueError(f"zero_actor_output: {type(model).__name__}'s actor has no Linear output layer 'mu'")
+    with th.no_grad():
+        layer.weight.zero_()
+        layer.bias.zero_()
+    if getattr(model, "actor_target", None) is not None:
+        model.actor_target.load_state_dict(model.actor.state_dict())

@@ -60,6 +60,7 @@ import numpy as np
 from evsafe.baselines.oracle import ACModelCache, check_planning_args, power_actions
 from evsafe.baselines.oracle_lp import (
     AC_MAX_ITERATIONS,
+    LP_BACKENDS,
     OracleSchedule,
     lindistflow_voltages,
     oracle_problem_from_env,
@@ -73,6 +74,13 @@ from evsafe.data.scenario import EVSessions, Scenario
 
 #: Default extra limit margin of the MPC's AC-corrected limits, p.u. (see docs/baselines.md).
 MPC_MARGIN_PU = 0.0
+#: When :class:`MPCPolicy` plans again (``replan=``): ``"every_step"`` (the receding horizon of the
+#: textbook: a new plan at every step with an EV connected) or ``"arrival"`` (a new plan when an EV
+#: arrives, when no plan covers the step, and when the previous step's planned powers could not
+#: be applied as planned; in between the plan's powers are applied).
+REPLAN_RULES: tuple[str, ...] = ("every_step", "arrival")
+#: Energy by which an EV may differ from the plan before ``replan="arrival"`` plans again, kWh.
+PLAN_DEVIATION_TOL_KWH = 1e-6
 
 
 class Forecast(NamedTuple):
@@ -256,8 +264,13 @@ class MPCPolicy:
 
     def __init__(self, horizon_steps: int | None = None, forecaster: Forecaster | None = None,
                  voltage_limits: bool = True, voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU,
-                 ac_iterations_per_step: int = 3, max_iterations: int = AC_MAX_ITERATIONS):
+                 ac_iterations_per_step: int = 3, max_iterations: int = AC_MAX_ITERATIONS,
+                 replan: str = "every_step", lp_backend: str = "highs"):
         check_planning_args(voltage_model, max_iterations, margin_pu, "mpc")
+        if replan not in REPLAN_RULES:
+            raise ValueError(f"mpc: replan must be one of {REPLAN_RULES}, got {replan!r}")
+        if lp_backend not in LP_BACKENDS:
+            raise ValueError(f"mpc: lp_backend must be one of {LP_BACKENDS}, got {lp_backend!r}")
         if horizon_steps is not None and (isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer))
                                           or horizon_steps < 1):
             raise ValueError(f"mpc: horizon_steps must be None (to the end of the day) or an int >= 1, got {horizon_steps!r}")
@@ -273,6 +286,8 @@ class MPCPolicy:
         self.margin_pu = float(margin_pu)
         self.ac_iterations_per_step = int(ac_iterations_per_step)
         self.max_iterations = int(max_iterations)
+        self.replan = replan
+        self.lp_backend = lp_backend
         self.solve_times_s: list[float] = []
         self.iterations: list[int] = []
         self.plan: OracleSchedule | None = None
@@ -301,6 +316,7 @@ class MPCPolicy:
         self.plan = None
         self._plan_start = -1
         self._plan_ev_kw: np.ndarray | None = None  # (steps, n_stations): the last plan's station EV power, kW
+        self._expected_kwh: np.ndarray | None = None  # each charger's energy the plan expects now, kWh
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         env = self._env
@@ -308,8 +324,12 @@ class MPCPolicy:
         n = env.n_steps - t if self.horizon_steps is None else min(self.horizon_steps, env.n_steps - t)
         trade = np.array([env.scenario.buy_aud_per_kwh[t] >= env.scenario.sell_aud_per_kwh[t]])
         if not np.any(env.schedule.session[t] >= 0):  # nothing to control: idle, no plan to carry on
-            self.plan, self._plan_ev_kw = None, None
+            self.plan, self._plan_ev_kw, self._expected_kwh = None, None, None
             return power_actions(np.zeros((1, env.n_chargers)), trade, env)[0]
+        if self.replan == "arrival" and self._plan_covers(env, t):
+            p_kw = self.plan.p_kw[t - self._plan_start]
+            self._expect(env, t, p_kw)
+            return power_actions(p_kw[None, :], trade, env)[0]
         start = time.perf_counter()
         forecast = self._forecast(env, t, n)
         day = receding_scenario(env, t, n, forecast)
@@ -319,7 +339,26 @@ class MPCPolicy:
         self.plan = schedule
         self._plan_start = t
         self._plan_ev_kw = schedule.p_kw @ env.layout.station_sum_matrix().T
+        self._expect(env, t, schedule.p_kw[0])
         return power_actions(schedule.p_kw[:1], trade, env)[0]
+
+    def _plan_covers(self, env: Any, t: int) -> bool:
+        """Whether the last plan still holds at step ``t`` under ``replan="arrival"``: it covers the
+        step, no EV arrives at it, and every EV holds the energy the plan expected (its powers of
+        step ``t - 1`` were applied as planned)."""
+        if self.plan is None or t - self._plan_start >= self.plan.p_kw.shape[0]:
+            return False
+        if np.any(env.schedule.arriving[t]) or self._expected_kwh is None:
+            return False
+        stayed = env.schedule.connected[t] > 0
+        return bool(np.all(np.abs(np.asarray(env.energy_kwh)[stayed] - self._expected_kwh[stayed])
+                           <= PLAN_DEVIATION_TOL_KWH))
+
+    def _expect(self, env: Any, t: int, p_kw: np.ndarray) -> None:
+        """Record each charger's energy after step ``t`` if ``p_kw`` is applied (eq. 4), kWh."""
+        sch = env.schedule
+        delta = np.where(p_kw >= 0, p_kw * sch.eta_ch[t], p_kw / sch.eta_dis[t]) * env.scenario.dt_h
+        self._expected_kwh = np.asarray(env.energy_kwh, dtype=float) + delta * sch.connected[t]
 
     def _forecast(self, env: Any, t: int, n: int) -> Forecast:
         fc = self.forecaster(env, t, n)
@@ -358,7 +397,7 @@ class MPCPolicy:
             tables = self._bus_base_forecast(env, day, t)
             pb = pb._replace(base_load=lambda _day: tables)
         if not (self.voltage_limits and self.voltage_model == "ac"):
-            return solve_oracle_day(day, pb, exclusivity="first_step")
+            return solve_oracle_day(day, pb, exclusivity="first_step", backend=self.lp_backend)
         ac = self._ac.get(env)
         inj = problem_injections(day, pb)  # the forecast base load, not the day's
         n = day.n_steps
@@ -375,12 +414,13 @@ class MPCPolicy:
         offset = replay_voltages(ref_net, inj, ac) - lindistflow_voltages(day, pb, ref_net)
         iterations = self.max_iterations if fresh else self.ac_iterations_per_step
         return solve_oracle_day_ac(day, pb, ac, injections=inj, max_iterations=iterations, margin_pu=self.margin_pu,
-                                   refine=False, initial_offset_pu=offset, exclusivity="first_step")
+                                   refine=False, initial_offset_pu=offset, exclusivity="first_step",
+                                   backend=self.lp_backend)
 
 
 def mpc(horizon_steps: int | None = None, forecaster: Forecaster | None = None, voltage_limits: bool = True,
         voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU, ac_iterations_per_step: int = 3,
-        max_iterations: int = AC_MAX_ITERATIONS) -> MPCPolicy:
+        max_iterations: int = AC_MAX_ITERATIONS, replan: str = "every_step", lp_backend: str = "highs") -> MPCPolicy:
     """A model-predictive controller that re-solves the oracle's LP every step on what is known then.
 
     Args:
@@ -397,14 +437,17 @@ def mpc(horizon_steps: int | None = None, forecaster: Forecaster | None = None, 
             (>= 1); a step stops at its first plan whose AC replay (under the forecast) has no
             unplanned violation, usually the first.
         max_iterations: LP solves of the AC iteration where no previous plan exists (first step).
+        replan: when to plan again, one of :data:`REPLAN_RULES` (``"every_step"``, default, or
+            ``"arrival"``: at arrivals and wherever the last plan no longer holds).
+        lp_backend: the LP back end, one of :data:`~evsafe.baselines.oracle_lp.LP_BACKENDS`.
 
     Raises:
         ValueError: a bad argument (named).
     """
     return MPCPolicy(horizon_steps=horizon_steps, forecaster=forecaster, voltage_limits=voltage_limits,
                      voltage_model=voltage_model, margin_pu=margin_pu, ac_iterations_per_step=ac_iterations_per_step,
-                     max_iterations=max_iterations)
+                     max_iterations=max_iterations, replan=replan, lp_backend=lp_backend)
 
 
-__all__ = ["MPC_MARGIN_PU", "Forecast", "Forecaster", "MPCPolicy", "PerfectForecaster", "TrainMeanForecaster",
+__all__ = ["MPC_MARGIN_PU", "PLAN_DEVIATION_TOL_KWH", "REPLAN_RULES", "Forecast", "Forecaster", "MPCPolicy", "PerfectForecaster", "TrainMeanForecaster",
            "mpc", "receding_scenario"]

@@ -162,7 +162,8 @@ EXCLUSIVITY_RULES: tuple[str, ...] = ("all", "first_step")
 
 
 def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int = 10,
-                     voltage_offset_pu: np.ndarray | None = None, exclusivity: str = "all") -> OracleSchedule:
+                     voltage_offset_pu: np.ndarray | None = None, exclusivity: str = "all",
+                     backend: str = "highs") -> OracleSchedule:
     """Solve one day (see the module docstring).
 
     Args:
@@ -178,6 +179,8 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
             ``(n_steps, n_bus)``. ``None`` (default) is zero everywhere: the paper's LinDistFlow
             limits, exactly as before the offset existed. :func:`solve_oracle_day_ac` sets it
             to ``v_ac - v_lin`` of the previous iterate.
+        backend: ``"highs"`` (default): the LP's matrix built directly and solved by HiGHS;
+            ``"cvxpy"``: the same problem stated in cvxpy (the reference), see :data:`LP_BACKENDS`.
 
     Returns:
         The schedule; its AC fields (``ac_vvn`` ...) are ``None`` (no AC replay is done here).
@@ -189,6 +192,9 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
     """
     if exclusivity not in EXCLUSIVITY_RULES:
         raise ValueError(f"solve_oracle_day: exclusivity must be one of {EXCLUSIVITY_RULES}, got {exclusivity!r}")
+    if backend not in LP_BACKENDS:
+        raise ValueError(f"solve_oracle_day: backend must be one of {LP_BACKENDS}, got {backend!r}")
+    solve = _solve_highs if backend == "highs" else _solve_cvxpy
     offset = _check_offset(voltage_offset_pu, scenario, problem)
     exclusive: np.ndarray | None = None
     pair_step: np.ndarray | None = None  # step of each connected (step, charger) pair, from _solve
@@ -198,7 +204,7 @@ def solve_oracle_day(scenario: Scenario, problem: OracleProblem, max_rounds: int
             # price) the relaxation moves the simultaneous charge and discharge to another EV of
             # the same step every round. Bind every connected charger of each such step.
             exclusive = exclusive | np.isin(pair_step, np.unique(pair_step[exclusive]))
-        result, both, pair_step = _solve(scenario, problem, exclusive, offset)
+        result, both, pair_step = solve(scenario, problem, exclusive, offset)
         if exclusivity == "first_step":
             both &= pair_step == 0
         if not both.any():
@@ -233,7 +239,8 @@ def _lindistflow_base_pu(scenario: Scenario, pb: OracleProblem) -> np.ndarray:
             + np.outer(mult, pb.sensitivity_pu_per_kvar @ pb.base_q_kvar))
 
 
-def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, offset: np.ndarray | None):
+def _solve_cvxpy(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, offset: np.ndarray | None):
+    """The day's LP stated in cvxpy (the reference of :func:`_solve_highs`); returns ``(schedule, both, pair_step)``."""
     stations = tuple(pb.stations)
     sched = build_charger_schedule(scenario, stations)
     n_steps, dt = scenario.n_steps, scenario.dt_h
@@ -353,6 +360,259 @@ def _solve(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, 
     result = OracleSchedule(p_kw=p_kw, trade=trade, objective_aud=float(objective.value),
                             voltage_slack_pu=slack_total, v_pu=v_val, binaries=n_binaries,
                             status=str(prob.status),
+                            offset_pu=np.zeros_like(v_val) if offset is None else offset.copy(),
+                            v_lindistflow_pu=v_lin,
+                            vvn_lindistflow=_vvn(v_lin, pb.v_lower_pu, pb.v_upper_pu),
+                            voltage_model="lindistflow" if pb.voltage_limits else "none")
+    return result, both, t_idx
+
+
+#: LP back ends of :func:`solve_oracle_day`: ``"highs"`` (default) builds the LP's sparse matrix
+#: directly and hands it to HiGHS (``highspy``); ``"cvxpy"`` states the same problem in cvxpy, the
+#: readable reference the direct build is tested against (tests/test_oracle_lp_backends.py) and
+#: benchmarked against (``benchmarks/bench_mpc.py``).
+LP_BACKENDS: tuple[str, ...] = ("highs", "cvxpy")
+
+
+class _Columns:
+    """Column blocks of the direct LP: ``add(n, lower, upper, cost)`` returns the block's first index."""
+
+    def __init__(self) -> None:
+        self.lower: list[np.ndarray] = []
+        self.upper: list[np.ndarray] = []
+        self.cost: list[np.ndarray] = []
+        self.integer: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, n: int, lower: float | np.ndarray, upper: float | np.ndarray, cost: float | np.ndarray = 0.0,
+            integer: bool = False) -> int:
+        start = self.n
+        self.lower.append(np.broadcast_to(np.asarray(lower, float), (n,)))
+        self.upper.append(np.broadcast_to(np.asarray(upper, float), (n,)))
+        self.cost.append(np.broadcast_to(np.asarray(cost, float), (n,)))
+        self.integer.append(np.full(n, integer))
+        self.n += n
+        return start
+
+
+class _Rows:
+    """Rows of the direct LP in triplet form: ``add(n, lower, upper)`` returns the first row index;
+    ``coef(rows, cols, values)`` adds coefficients (broadcast)."""
+
+    def __init__(self) -> None:
+        self.lower: list[np.ndarray] = []
+        self.upper: list[np.ndarray] = []
+        self.r: list[np.ndarray] = []
+        self.c: list[np.ndarray] = []
+        self.v: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, n: int, lower: float | np.ndarray, upper: float | np.ndarray) -> int:
+        start = self.n
+        self.lower.append(np.broadcast_to(np.asarray(lower, float), (n,)))
+        self.upper.append(np.broadcast_to(np.asarray(upper, float), (n,)))
+        self.n += n
+        return start
+
+    def coef(self, rows, cols, values) -> None:
+        rows, cols, values = np.broadcast_arrays(np.asarray(rows), np.asarray(cols), np.asarray(values, float))
+        self.r.append(rows.ravel())
+        self.c.append(cols.ravel())
+        self.v.append(values.ravel())
+
+
+def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | None, offset: np.ndarray | None):
+    """:func:`_solve_cvxpy`'s problem, built as one sparse matrix and solved by HiGHS directly.
+
+    The same variables and constraints (eqs. 1-8, 10-13), with two changes that leave the optimum
+    unchanged: each pair's energy is a state variable with one dynamics row (eq. 4) instead of a
+    cumulative sum, station net power is a variable with one balance row per (step, station),
+    and a voltage-limit row (eq. 10) is kept only where some power inside the chargers' ratings
+    can reach the limit (the others can never bind and would get zero slack). Returns what
+    :func:`_solve_cvxpy` returns.
+    """
+    import highspy
+
+    stations = tuple(pb.stations)
+    sched = build_charger_schedule(scenario, stations)
+    n_steps, dt = scenario.n_steps, scenario.dt_h
+    layout = ChargerLayout.from_stations(stations)
+    n_st, n_ch = layout.n_stations, layout.n_chargers
+    charge_kw, discharge_kw = layout.charge_kw, layout.discharge_kw
+
+    # connected (step, charger) pairs, ordered by charger then step, so each session is contiguous
+    conn = sched.session[:n_steps] >= 0
+    ch_idx, t_idx = np.nonzero(conn.T)
+    n_pairs = len(t_idx)
+    session = sched.session[t_idx, ch_idx]
+    eta_ch, eta_dis = sched.eta_ch[t_idx, ch_idx], sched.eta_dis[t_idx, ch_idx]
+    st_of_pair = layout.station[ch_idx]
+    first = np.r_[True, session[1:] != session[:-1]] if n_pairs else np.zeros(0, bool)
+    last = np.r_[session[1:] != session[:-1], True] if n_pairs else np.zeros(0, bool)
+    sess = scenario.sessions
+    pairs = np.arange(n_pairs)
+    cols, rows = _Columns(), _Rows()
+
+    # eqs. (1)-(2): charger limits as bounds; eq. (5): energy bounds on the state variable
+    c_ch = cols.add(n_pairs, 0.0, charge_kw[ch_idx])
+    c_dis = cols.add(n_pairs, 0.0, discharge_kw[ch_idx])
+    c_e = cols.add(n_pairs, sess.e_min_kwh[session], sess.e_max_kwh[session])
+    # eq. (4): E_k - E_{k-1} - eta^ch dt p^ch_k + dt / eta^dis p^dis_k = E^arr (first pair) or 0
+    r = rows.add(n_pairs, np.where(first, sess.e_arrival_kwh[session], 0.0),
+                 np.where(first, sess.e_arrival_kwh[session], 0.0))
+    rows.coef(r + pairs, c_e + pairs, 1.0)
+    rows.coef(r + pairs[~first], c_e + pairs[~first] - 1, -1.0)
+    rows.coef(r + pairs, c_ch + pairs, -eta_ch * dt)
+    rows.coef(r + pairs, c_dis + pairs, dt / eta_dis)
+    # eq. (6): degradation epigraph d_k >= w |dE_k| (two rows), cost 1 each
+    age_weight = pb.kappa_batt_aud * 0.5 / (sched.capacity_kwh[t_idx, ch_idx] * pb.cycle_life)
+    c_deg = cols.add(n_pairs, 0.0, np.inf, 1.0)
+    for sign in (1.0, -1.0):
+        r = rows.add(n_pairs, 0.0, np.inf)
+        rows.coef(r + pairs, c_deg + pairs, 1.0)
+        rows.coef(r + pairs, c_ch + pairs, -sign * age_weight * eta_ch * dt)
+        rows.coef(r + pairs, c_dis + pairs, sign * age_weight * dt / eta_dis)
+    # station net power N[t, s] = sum of its pairs (p^ch - p^dis) - PV, one balance row each
+    n_net = n_steps * n_st
+    c_net = cols.add(n_net, -np.inf, np.inf)
+    r_net = rows.add(n_net, -scenario.pv_kw.ravel(), -scenario.pv_kw.ravel())
+    rows.coef(r_net + np.arange(n_net), c_net + np.arange(n_net), 1.0)
+    at = t_idx * n_st + st_of_pair
+    rows.coef(r_net + at, c_ch + pairs, -1.0)
+    rows.coef(r_net + at, c_dis + pairs, 1.0)
+    # energy cost, eq. (13): trading steps max(buy N, sell N) dt of the system total
+    buy, sell = scenario.buy_aud_per_kwh, scenario.sell_aud_per_kwh
+    trade = buy >= sell
+    tr, no_trade = np.flatnonzero(trade), np.flatnonzero(~trade)
+    st_ar = np.arange(n_st)
+    c_cost = cols.add(tr.size, -np.inf, np.inf, 1.0)
+    for price in (buy, sell):
+        r = rows.add(tr.size, 0.0, np.inf)
+        rows.coef(r + np.arange(tr.size), c_cost + np.arange(tr.size), 1.0)
+        rows.coef((r + np.arange(tr.size))[:, None], c_net + tr[:, None] * n_st + st_ar[None, :],
+                  -(price[tr] * dt)[:, None])
+    n_binaries = 0
+    if no_trade.size:  # min(buy N, sell N) per station (concave): binary y picks import (1) or export (0)
+        big_m = float(sum(s.n_chargers * s.charge_kw for s in stations) + scenario.pv_kw.max() + 1.0)
+        m = no_trade.size * n_st
+        k = np.arange(m)
+        t_of = np.repeat(no_trade, n_st)
+        c_imp = cols.add(m, 0.0, np.inf, buy[t_of] * dt)
+        c_exp = cols.add(m, 0.0, np.inf, -sell[t_of] * dt)
+        c_y = cols.add(m, 0.0, 1.0, 0.0, integer=True)
+        r = rows.add(m, 0.0, 0.0)  # N - imp + exp = 0
+        rows.coef(r + k, c_net + t_of * n_st + np.tile(st_ar, no_trade.size), 1.0)
+        rows.coef(r + k, c_imp + k, -1.0)
+        rows.coef(r + k, c_exp + k, 1.0)
+        r = rows.add(m, -np.inf, 0.0)  # imp <= M y
+        rows.coef(r + k, c_imp + k, 1.0)
+        rows.coef(r + k, c_y + k, -big_m)
+        r = rows.add(m, -np.inf, big_m)  # exp <= M (1 - y)
+        rows.coef(r + k, c_exp + k, 1.0)
+        rows.coef(r + k, c_y + k, big_m)
+        n_binaries += m
+    # eq. (12): shortfall u_e >= E^dem - E_dep at the session's last pair, cost sigma
+    last_pairs = np.flatnonzero(last)
+    n_ev_used = last_pairs.size
+    c_u = cols.add(n_ev_used, 0.0, np.inf, pb.sigma_aud_per_kwh)
+    r = rows.add(n_ev_used, sess.e_target_kwh[session[last_pairs]], np.inf)
+    rows.coef(r + np.arange(n_ev_used), c_u + np.arange(n_ev_used), 1.0)
+    rows.coef(r + np.arange(n_ev_used), c_e + last_pairs, 1.0)
+    # eq. (3) where the relaxation is not exact: z picks discharge (1) or charge (0)
+    if exclusive is not None and exclusive.any():
+        sel = np.flatnonzero(exclusive)
+        c_z = cols.add(sel.size, 0.0, 1.0, 0.0, integer=True)
+        ks = np.arange(sel.size)
+        r = rows.add(sel.size, -np.inf, charge_kw[ch_idx][sel])  # p^ch + P^ch z <= P^ch
+        rows.coef(r + ks, c_ch + sel, 1.0)
+        rows.coef(r + ks, c_z + ks, charge_kw[ch_idx][sel])
+        r = rows.add(sel.size, -np.inf, 0.0)  # p^dis - P^dis z <= 0
+        rows.coef(r + ks, c_dis + sel, 1.0)
+        rows.coef(r + ks, c_z + ks, -discharge_kw[ch_idx][sel])
+        n_binaries += sel.size
+
+    # eqs. (7), (8), (10), (11): voltage limits on v_base (+ offset) + S N, kept where they can bind
+    buses = layout.station_bus
+    v_lin_base = _lindistflow_base_pu(scenario, pb)
+    v_base = v_lin_base if offset is None else v_lin_base + offset
+    s_st = pb.sensitivity_pu_per_kw[:, buses]  # (n_bus, n_st)
+    slack_cols: list[tuple[int, int]] = []
+    if pb.voltage_limits:
+        cap_ch = np.zeros((n_steps, n_st))
+        cap_dis = np.zeros((n_steps, n_st))
+        np.add.at(cap_ch, (t_idx, st_of_pair), charge_kw[ch_idx])
+        np.add.at(cap_dis, (t_idx, st_of_pair), discharge_kw[ch_idx])
+        n_hi, n_lo = cap_ch - scenario.pv_kw, -cap_dis - scenario.pv_kw  # (n_steps, n_st) range of N
+        s_pos, s_neg = np.maximum(s_st, 0.0), np.minimum(s_st, 0.0)
+        v_min = v_base + n_lo @ s_pos.T + n_hi @ s_neg.T  # lowest reachable LinDistFlow voltage
+        v_max = v_base + n_hi @ s_pos.T + n_lo @ s_neg.T
+        lo = pb.v_lower_pu + pb.limit_margin_pu
+        hi = pb.v_upper_pu - pb.limit_margin_pu
+        n_bus = s_st.shape[0]
+        for side, keep in ((1.0, v_min < lo + 1e-9), (-1.0, v_max > hi - 1e-9)):
+            tk, bk = np.nonzero(keep)
+            nk = tk.size
+            if not nk:
+                continue
+            c_sl = cols.add(nk, 0.0, np.inf, pb.slack_penalty_aud_per_pu)
+            kk = np.arange(nk)
+            if side > 0:  # S N + s >= lo - v_base
+                r = rows.add(nk, lo - v_base[tk, bk], np.inf)
+            else:  # S N - s <= hi - v_base
+                r = rows.add(nk, -np.inf, hi - v_base[tk, bk])
+            rows.coef((r + kk)[:, None], c_net + tk[:, None] * n_st + st_ar[None, :], s_st[bk])
+            rows.coef(r + kk, c_sl + kk, side)
+            slack_cols.append((c_sl, nk))
+        del n_bus
+
+    a = sp.csc_matrix((np.concatenate(rows.v), (np.concatenate(rows.r), np.concatenate(rows.c))),
+                      shape=(rows.n, cols.n))
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = cols.n, rows.n
+    lp.col_cost_ = np.concatenate(cols.cost)
+    lp.col_lower_, lp.col_upper_ = np.concatenate(cols.lower), np.concatenate(cols.upper)
+    lp.row_lower_, lp.row_upper_ = np.concatenate(rows.lower), np.concatenate(rows.upper)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = a.indptr, a.indices, a.data
+    integer = np.concatenate(cols.integer)
+    if integer.any():
+        lp.integrality_ = [highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous for i in integer]
+    with _native_stdout_silenced():
+        solver = highspy.Highs()
+        solver.setOptionValue("output_flag", False)
+        solver.passModel(lp)
+        solver.run()
+    status = solver.getModelStatus()
+    if status != highspy.HighsModelStatus.kOptimal:
+        raise OracleError(f"oracle: scenario {scenario.name!r} solved with HiGHS status "
+                          f"{solver.modelStatusToString(status)!r}")
+    x = np.asarray(solver.getSolution().col_value)
+
+    p_kw = np.zeros((n_steps, n_ch))
+    both = np.zeros(n_pairs, dtype=bool)
+    pc = np.maximum(x[c_ch:c_ch + n_pairs], 0.0)
+    pd = np.maximum(x[c_dis:c_dis + n_pairs], 0.0)
+    if n_pairs:
+        both = (pc > EXCLUSIVITY_TOL_KW) & (pd > EXCLUSIVITY_TOL_KW)
+        p_kw[t_idx, ch_idx] = pc - pd
+    ev_kw = np.zeros((n_steps, n_st))
+    np.add.at(ev_kw, (t_idx, st_of_pair), pc - pd)
+    net = ev_kw - scenario.pv_kw
+    # the objective of eq. (13) at the solution (without the slack penalty), as _solve_cvxpy reports it
+    delta_e = eta_ch * dt * pc - dt / eta_dis * pd
+    energy = x[c_e:c_e + n_pairs]
+    total = net.sum(axis=1)
+    energy_cost = np.maximum(buy * total, sell * total)[tr].sum() * dt
+    if no_trade.size:
+        energy_cost += float(x[c_imp:c_imp + m] @ (buy[t_of] * dt) - x[c_exp:c_exp + m] @ (sell[t_of] * dt))
+    unmet = pb.sigma_aud_per_kwh * np.maximum(sess.e_target_kwh[session[last_pairs]] - energy[last_pairs], 0.0).sum()
+    objective = float(energy_cost + np.sum(age_weight * np.abs(delta_e)) + unmet)
+    slack_total = float(sum(x[c:c + n].sum() for c, n in slack_cols)) if pb.voltage_limits else 0.0
+    station_dv = net @ s_st.T
+    v_val = v_base + station_dv
+    v_lin = v_val if offset is None else v_lin_base + station_dv
+    result = OracleSchedule(p_kw=p_kw, trade=trade, objective_aud=objective,
+                            voltage_slack_pu=slack_total, v_pu=v_val, binaries=n_binaries, status="optimal",
                             offset_pu=np.zeros_like(v_val) if offset is None else offset.copy(),
                             v_lindistflow_pu=v_lin,
                             vvn_lindistflow=_vvn(v_lin, pb.v_lower_pu, pb.v_upper_pu),
@@ -526,7 +786,7 @@ def unplanned_violations(v_pu: np.ndarray, v_plan_pu: np.ndarray, v_lower_pu: fl
 def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, injections: Injections | None = None,
                         max_iterations: int = AC_MAX_ITERATIONS, margin_pu: float = AC_MARGIN_PU,
                         refine: bool = True, initial_offset_pu: np.ndarray | None = None,
-                        max_rounds: int = 10, exclusivity: str = "all") -> OracleSchedule:
+                        max_rounds: int = 10, exclusivity: str = "all", backend: str = "highs") -> OracleSchedule:
     """The oracle day planned on AC-corrected LinDistFlow voltages, iterated against exact AC.
 
     Iteration ``k = 1, 2, ...`` (at most ``max_iterations`` LP solves):
@@ -578,7 +838,8 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
             where it can, p.u. (>= 0; at least ``problem.limit_margin_pu`` is kept).
         refine: go on after the first safe iterate for a cheaper safe one (see above).
         initial_offset_pu: offset of the first solve, p.u., ``(n_steps, n_bus)`` (default zeros).
-        max_rounds, exclusivity: exclusivity rounds and rule of each LP solve (:func:`solve_oracle_day`).
+        max_rounds, exclusivity, backend: exclusivity rounds, rule and LP back end of each LP solve
+            (:func:`solve_oracle_day`).
 
     Raises:
         ValueError: a bad argument (named).
@@ -610,7 +871,8 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
     log: list[tuple[int, int, int, float]] = []
     stalled = 0
     for k in range(1, int(max_iterations) + 1):
-        sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset, exclusivity=exclusivity)
+        sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset, exclusivity=exclusivity,
+                                 backend=backend)
         try:
             v_ac = replay_voltages(station_net_kw(sched.p_kw, scenario, problem.stations), inj, ac_model)
         except PowerFlowDivergedError as err:
@@ -718,7 +980,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     )
 
 
-__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "BACKOFF_STEP_PU", "EXCLUSIVITY_RULES", "IDLE_TOL_PU", "REFINE_TOL_AUD", "Injections", "OracleError", "lindistflow_voltages",
+__all__: Sequence[str] = ["AC_MARGIN_PU", "AC_MAX_ITERATIONS", "BACKOFF_STEP_PU", "EXCLUSIVITY_RULES", "IDLE_TOL_PU", "LP_BACKENDS", "REFINE_TOL_AUD", "Injections", "OracleError", "lindistflow_voltages",
                           "OracleProblem", "OracleSchedule", "excess_violations", "idle_voltages",
                           "oracle_problem_from_env", "problem_injections", "replay_voltages", "solve_oracle_day",
                           "solve_oracle_day_ac", "station_net_kw", "unplanned_violations", "with_ac_report"]

@@ -2,6 +2,8 @@
 
 from evsafe.envs.batched import BatchedEVChargingGrid
 from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
+from evsafe.envs.residual import BaseActionCache, ResidualAction
 from evsafe.envs.wrappers import EnergyCreditReward
 
-__all__ = ["BatchedEVChargingGrid", "EVChargingGridConfig", "EVChargingGridEnv", "EnergyCreditReward"]
+__all__ = ["BaseActionCache", "BatchedEVChargingGrid", "EVChargingGridConfig", "EVChargingGridEnv", "EnergyCreditReward",
+           "ResidualAction"]

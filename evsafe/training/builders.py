@@ -48,6 +48,26 @@ def reference_env_config(config: ExperimentConfig, **overrides: Any):
     return env_config(config, action_mode="power", action_granularity="charger", trading="agent", **overrides)
 
 
+def system_env_config(config: ExperimentConfig, **overrides: Any):
+    """The env configuration the learner of ``config`` acts in: :func:`env_config`, or with
+    ``train.base`` set :func:`reference_env_config` (the residual wrapper takes power actions)."""
+    if config.train.base != "none":
+        return reference_env_config(config, **overrides)
+    return env_config(config, **overrides)
+
+
+def wrap_residual(env: Any, config: ExperimentConfig, cache: Any = None):
+    """``env`` behind :class:`~evsafe.envs.ResidualAction` on the base ``train.base`` (``train.base_mode``;
+    ``cache``: a shared :class:`~evsafe.envs.BaseActionCache`), or ``env`` itself without a base."""
+    if config.train.base == "none":
+        return env
+    from evsafe.baselines import reference_policy
+    from evsafe.envs.residual import ResidualAction
+
+    return ResidualAction(env, reference_policy(config.train.base), base_mode=config.train.base_mode, cache=cache,
+                          base_tag=config.train.base)
+
+
 def load_algorithm(cls: type, path: str | Path, **kwargs: Any):
     """``cls.load(path, device="cpu", **kwargs)`` without SB3's spurious n-step warning.
 

@@ -261,6 +261,19 @@ class TrainConfig:
             array-stepped, the same transitions; not with the safety filter) or ``"auto"``
             (batched when ``n_envs > 1``, the filter is off and ``env.action_mode`` is not
             ``"deadline_store"``, else dummy).
+        base: ``"none"`` (default) or a reference policy the learner corrects
+            (:data:`RESIDUAL_BASES`: ``"mpc"``, ``"rule_based"``, ``"uncontrolled"``): the run
+            trains through :class:`evsafe.envs.ResidualAction`, one correction per station on top
+            of the base's charger powers, in the env of the reference policies (the paper's power
+            actions: ``env.action_mode``, ``action_granularity`` and ``trading`` are not used) and
+            with the actor's output layer initialised to zero, so the untrained deterministic
+            policy is the base. Its energy credit counts energy below each EV's target only.
+        base_mode: where the base acts, ``"shadow"`` (default: in a copy of the day with its own
+            actions, computed once per day) or ``"live"`` (on the corrected state, every step);
+            :data:`evsafe.envs.residual.BASE_MODES`.
+        base_cache_dir: where the shadow base's actions of each day are kept as files
+            (:class:`evsafe.envs.BaseActionCache`), so the runs of a sweep share them; ``None``
+            (default): in memory, for the run only.
     """
 
     episodes: int = 200
@@ -278,12 +291,17 @@ class TrainConfig:
     features: str = "station_summary"
     features_hidden: int = 32
     vec_env: str = "auto"
+    base: str = "none"
+    base_mode: str = "shadow"
+    base_cache_dir: str | None = None
 
 
 #: ``train.features`` values.
 FEATURES = ("flat", "station_pooling", "station_summary", "charger_shared")
 #: ``train.vec_env`` values.
 VEC_ENVS = ("dummy", "batched", "auto")
+#: ``train.base`` values: no base, or the reference policy a residual learner corrects.
+RESIDUAL_BASES = ("none", "mpc", "rule_based", "uncontrolled")
 
 
 def _default_env():
@@ -359,6 +377,20 @@ class ExperimentConfig:
         if self.train.vec_env == "batched" and self.env.action_mode == "deadline_store":
             raise ValueError("train.vec_env: 'batched' does not step env.action_mode 'deadline_store'; "
                              "use 'dummy' or 'auto'")
+        if self.train.base not in RESIDUAL_BASES:
+            raise ValueError(f"train.base must be one of {RESIDUAL_BASES}, got {self.train.base!r}")
+        from evsafe.envs.residual import BASE_MODES
+
+        if self.train.base_mode not in BASE_MODES:
+            raise ValueError(f"train.base_mode must be one of {BASE_MODES}, got {self.train.base_mode!r}")
+        if self.train.base != "none":
+            if self.train.vec_env == "batched":
+                raise ValueError("train.vec_env: 'batched' does not step a residual learner (train.base "
+                                 f"{self.train.base!r}); use 'dummy' or 'auto'")
+            if self.train.features == "charger_shared" or self.train.demonstrations != "none":
+                raise ValueError(f"train.base {self.train.base!r}: the residual learner acts per station; it takes neither "
+                                 f"train.features 'charger_shared' nor train.demonstrations (got "
+                                 f"{self.train.features!r}, {self.train.demonstrations!r})")
         for name in ("demo_bc_steps", "demo_critic_steps"):
             value = getattr(self.train, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

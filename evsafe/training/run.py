@@ -43,6 +43,8 @@ from evsafe.training.builders import (  # noqa: F401 (re-exported)
     load_algorithm,
     load_model,
     reference_env_config,
+    system_env_config,
+    wrap_residual,
 )
 from evsafe.training.config import ExperimentConfig, algo_class, load_config, save_config
 
@@ -50,26 +52,30 @@ from evsafe.training.config import ExperimentConfig, algo_class, load_config, sa
 EPISODE_SUM_KEYS: tuple[str, ...] = ("cost", "vvn", "vva", "unmet_kwh", "energy_cost", "degradation_cost")
 
 
-def make_env(config: ExperimentConfig, scenarios) -> gym.Env:
+def make_env(config: ExperimentConfig, scenarios, base_cache: Any = None) -> gym.Env:
     """The training env of a config: :class:`EVChargingGridEnv` on random train days in a
     ``Monitor``, with :class:`~evsafe.envs.EnergyCreditReward` when
     ``train.energy_credit_aud_per_kwh > 0`` and :class:`~evsafe.algos.CostPenaltyReward`
     (``algos.<algo>.cost_penalty_mu``) for the algorithms whose :data:`ALGO_TABLE` row says
     ``penalised``; behind the voltage safety filter (:class:`evsafe.safety.SafetyFilter`) when
-    ``safety_filter.enabled``."""
+    ``safety_filter.enabled``; with ``train.base`` set, the learner acts through
+    :class:`~evsafe.envs.ResidualAction` (``base_cache``: a shared :class:`~evsafe.envs.BaseActionCache`)."""
     from evsafe.algos import CostPenaltyReward
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
     from evsafe.envs.wrappers import EnergyCreditReward
 
-    env: gym.Env = EVChargingGridEnv(config=config.env, scenarios=scenarios)
+    env: gym.Env = EVChargingGridEnv(config=system_env_config(config), scenarios=scenarios)
     if config.safety_filter.enabled:
         from evsafe.safety import SafetyFilter
 
         env = SafetyFilter(env, config.safety_filter)
+    env = wrap_residual(env, config, base_cache)
     env = Monitor(env)
     if config.train.energy_credit_aud_per_kwh > 0:
+        # energy above an EV's target can be stored (deadline_store, or a residual correction):
+        # credit only energy below it, so the day's credit stays a constant
         env = EnergyCreditReward(env, config.train.energy_credit_aud_per_kwh,
-                                 cap_at_target=config.env.action_mode == "deadline_store")
+                                 cap_at_target=config.env.action_mode == "deadline_store" or config.train.base != "none")
     if config.spec.penalised:
         env = CostPenaltyReward(env, mu=float(config.algo_params()["cost_penalty_mu"]))
     return env
@@ -85,7 +91,8 @@ def training_vec_env(config: ExperimentConfig) -> str:
     if config.train.vec_env == "auto":
         from evsafe.envs.batched_kernels import ACTION_MODE_CODES
 
-        single_only = config.safety_filter.enabled or config.env.action_mode not in ACTION_MODE_CODES
+        single_only = (config.safety_filter.enabled or config.env.action_mode not in ACTION_MODE_CODES
+                       or config.train.base != "none")
         return "dummy" if single_only else "batched"
     return config.train.vec_env
 
@@ -103,7 +110,18 @@ def make_training_env(config: ExperimentConfig, scenarios) -> gym.Env | VecEnv:
         from evsafe.envs.batched import make_batched_training_env
 
         return make_batched_training_env(config, scenarios)
-    return DummyVecEnv([lambda: make_env(config, scenarios) for _ in range(config.train.n_envs)])
+    cache = base_action_cache(config)  # the copies share the base's actions of each day
+    return DummyVecEnv([lambda: make_env(config, scenarios, cache) for _ in range(config.train.n_envs)])
+
+
+def base_action_cache(config: ExperimentConfig):
+    """A :class:`~evsafe.envs.BaseActionCache` for a run with ``train.base`` set (``None`` without one),
+    in memory and, with ``train.base_cache_dir``, in that folder."""
+    if config.train.base == "none":
+        return None
+    from evsafe.envs.residual import BaseActionCache
+
+    return BaseActionCache(config.train.base_cache_dir)
 
 
 def uncontrolled_daily_cost(config: ExperimentConfig, scenarios) -> float:
@@ -161,7 +179,12 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
         sigma = float(extra["action_noise_sigma"])
         n_act = int(np.prod(env.action_space.shape))
         common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
-    return spec.model_class()(policy, **common, **params)
+    model = spec.model_class()(policy, **common, **params)
+    if config.train.base != "none":  # residual: the untrained deterministic policy is the base
+        from evsafe.algos.policies import zero_actor_output
+
+        zero_actor_output(model)
+    return model
 
 
 class EpisodeMetricsCallback(BaseCallback):
@@ -378,13 +401,15 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
     if config.train.eval_every_episodes > 0:
         from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
+        cache = base_action_cache(config)
+
         def eval_env(days_of):
-            env = EVChargingGridEnv(config=config.env, scenarios=days_of)
+            env = EVChargingGridEnv(config=system_env_config(config), scenarios=days_of)
             if config.safety_filter.enabled:  # the held-out days see the system the run trains: policy + filter
                 from evsafe.safety import SafetyFilter
 
                 env = SafetyFilter(env, config.safety_filter)
-            return env
+            return wrap_residual(env, config, cache)
 
         def n_eval(days_of) -> int:
             n = len(days_of.days("test"))
