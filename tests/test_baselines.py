@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import cvxpy as cp
+import highspy
 import numpy as np
 import pytest
 
@@ -132,6 +133,10 @@ def test_oracle_reports_solver_failure(monkeypatch):
 
     monkeypatch.setattr(cp.Problem, "solve", fail)
     with pytest.raises(OracleError, match="HiGHS failed on scenario 'hand'"):
+        solve_oracle_day(env.scenario, problem, backend="cvxpy")
+    # the direct HiGHS build: a failed run and a non-optimal model status are named the same way
+    monkeypatch.setattr(highspy.Highs, "run", lambda self: highspy.HighsStatus.kError)
+    with pytest.raises(OracleError, match="HiGHS failed on scenario 'hand'"):
         solve_oracle_day(env.scenario, problem)
 
 
@@ -147,6 +152,9 @@ def test_oracle_reports_infeasible_status(monkeypatch):
     monkeypatch.setattr(cp.Problem, "solve", infeasible)
     monkeypatch.setattr(cp.Problem, "status", property(lambda self: cp.INFEASIBLE))
     with pytest.raises(OracleError, match="status 'infeasible'"):
+        solve_oracle_day(env.scenario, problem, backend="cvxpy")
+    monkeypatch.setattr(highspy.Highs, "getModelStatus", lambda self: highspy.HighsModelStatus.kInfeasible)
+    with pytest.raises(OracleError, match="HiGHS status 'Infeasible'"):
         solve_oracle_day(env.scenario, problem)
 
 

@@ -69,16 +69,24 @@ from evsafe.baselines.oracle_lp import (
     solve_oracle_day,
     solve_oracle_day_ac,
 )
+from evsafe.baselines.receding_lp import RecedingDayLP
 from evsafe.baselines.requirements import require_power_actions
 from evsafe.data.scenario import EVSessions, Scenario
 
 #: Default extra limit margin of the MPC's AC-corrected limits, p.u. (see docs/baselines.md).
 MPC_MARGIN_PU = 0.0
+#: The MPC's tie-break between equally priced plans, AUD per kWh drawn and per step of delay
+#: (``OracleProblem.early_charging_aud_per_kwh_step``): of two plans that cost the same it takes the
+#: one that charges earlier, which leaves room for EVs it does not know yet (docs/baselines.md).
+MPC_EARLY_CHARGING_AUD_PER_KWH_STEP = 1e-6
 #: When :class:`MPCPolicy` plans again (``replan=``): ``"every_step"`` (the receding horizon of the
 #: textbook: a new plan at every step with an EV connected) or ``"arrival"`` (a new plan when an EV
 #: arrives, when no plan covers the step, and when the previous step's planned powers could not
 #: be applied as planned; in between the plan's powers are applied).
 REPLAN_RULES: tuple[str, ...] = ("every_step", "arrival")
+#: LP back ends of :class:`MPCPolicy`: ``"warm"`` (one model per day, edited and re-solved from the
+#: previous basis) and those of :data:`~evsafe.baselines.oracle_lp.LP_BACKENDS` (a fresh LP per solve).
+MPC_LP_BACKENDS: tuple[str, ...] = ("warm", *LP_BACKENDS)
 #: Energy by which an EV may differ from the plan before ``replan="arrival"`` plans again, kWh.
 PLAN_DEVIATION_TOL_KWH = 1e-6
 
@@ -265,12 +273,13 @@ class MPCPolicy:
     def __init__(self, horizon_steps: int | None = None, forecaster: Forecaster | None = None,
                  voltage_limits: bool = True, voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU,
                  ac_iterations_per_step: int = 3, max_iterations: int = AC_MAX_ITERATIONS,
-                 replan: str = "every_step", lp_backend: str = "highs"):
+                 replan: str = "every_step", lp_backend: str = "warm",
+                 early_charging_aud_per_kwh_step: float = MPC_EARLY_CHARGING_AUD_PER_KWH_STEP):
         check_planning_args(voltage_model, max_iterations, margin_pu, "mpc")
         if replan not in REPLAN_RULES:
             raise ValueError(f"mpc: replan must be one of {REPLAN_RULES}, got {replan!r}")
-        if lp_backend not in LP_BACKENDS:
-            raise ValueError(f"mpc: lp_backend must be one of {LP_BACKENDS}, got {lp_backend!r}")
+        if lp_backend not in MPC_LP_BACKENDS:
+            raise ValueError(f"mpc: lp_backend must be one of {MPC_LP_BACKENDS}, got {lp_backend!r}")
         if horizon_steps is not None and (isinstance(horizon_steps, bool) or not isinstance(horizon_steps, (int, np.integer))
                                           or horizon_steps < 1):
             raise ValueError(f"mpc: horizon_steps must be None (to the end of the day) or an int >= 1, got {horizon_steps!r}")
@@ -279,6 +288,9 @@ class MPCPolicy:
             raise ValueError(f"mpc: ac_iterations_per_step must be an int >= 1, got {ac_iterations_per_step!r}")
         if forecaster is not None and not callable(forecaster):
             raise ValueError(f"mpc: forecaster must be callable as forecaster(env, start, n), got {forecaster!r}")
+        eps = early_charging_aud_per_kwh_step
+        if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (np.isfinite(eps) and 0.0 <= eps < 1e-2):
+            raise ValueError(f"mpc: early_charging_aud_per_kwh_step must be a number in [0, 0.01) AUD, got {eps!r}")
         self.horizon_steps = None if horizon_steps is None else int(horizon_steps)
         self.forecaster: Forecaster = forecaster if forecaster is not None else TrainMeanForecaster()
         self.voltage_limits = bool(voltage_limits)
@@ -288,6 +300,7 @@ class MPCPolicy:
         self.max_iterations = int(max_iterations)
         self.replan = replan
         self.lp_backend = lp_backend
+        self.early_charging_aud_per_kwh_step = float(early_charging_aud_per_kwh_step)
         self.solve_times_s: list[float] = []
         self.iterations: list[int] = []
         self.plan: OracleSchedule | None = None
@@ -311,8 +324,11 @@ class MPCPolicy:
         require_power_actions(env, "mpc")
         self._env = env
         if self._problem_env is not env:
-            self._problem = oracle_problem_from_env(env, voltage_limits=self.voltage_limits)
+            self._problem = oracle_problem_from_env(env, voltage_limits=self.voltage_limits)._replace(
+                early_charging_aud_per_kwh_step=self.early_charging_aud_per_kwh_step)
             self._problem_env = env
+        self._receding = (RecedingDayLP(env, self._problem)
+                          if self.lp_backend == "warm" and self.horizon_steps is None else None)
         self.plan = None
         self._plan_start = -1
         self._plan_ev_kw: np.ndarray | None = None  # (steps, n_stations): the last plan's station EV power, kW
@@ -396,8 +412,12 @@ class MPCPolicy:
         if pb.base_load is not None:  # base_load: network; the receding day is no SimBench day
             tables = self._bus_base_forecast(env, day, t)
             pb = pb._replace(base_load=lambda _day: tables)
+        lp = self._warm_lp(env, day, t, pb)
+        backend = "highs" if self.lp_backend == "warm" else self.lp_backend
         if not (self.voltage_limits and self.voltage_model == "ac"):
-            return solve_oracle_day(day, pb, exclusivity="first_step", backend=self.lp_backend)
+            if lp is not None:
+                return lp(None, pb.limit_margin_pu)
+            return solve_oracle_day(day, pb, exclusivity="first_step", backend=backend)
         ac = self._ac.get(env)
         inj = problem_injections(day, pb)  # the forecast base load, not the day's
         n = day.n_steps
@@ -415,12 +435,34 @@ class MPCPolicy:
         iterations = self.max_iterations if fresh else self.ac_iterations_per_step
         return solve_oracle_day_ac(day, pb, ac, injections=inj, max_iterations=iterations, margin_pu=self.margin_pu,
                                    refine=False, initial_offset_pu=offset, exclusivity="first_step",
-                                   backend=self.lp_backend)
+                                   backend=backend, lp=lp)
+
+    def _warm_lp(self, env: Any, day: Scenario, t: int, pb: Any):
+        """The day's warm model brought to step ``t`` (steps before it retired, EVs that arrived
+        added, every connected EV at its current energy), as ``lp(offset, margin)``; ``None``
+        without one."""
+        lp = self._receding
+        if lp is None:
+            return None
+        lp.retire_before(t)
+        sch = env.schedule
+        for c in np.flatnonzero(sch.session[t] >= 0):
+            sid = int(sch.session[t, c])
+            e_min, e_max = float(sch.e_min_kwh[t, c]), float(sch.e_max_kwh[t, c])
+            e_now = min(max(float(env.energy_kwh[c]), e_min), e_max)
+            if sid not in lp.sessions:
+                lp.add_session(sid, int(c), t, int(sch.departure_step[t, c]) - 1, e_now, float(sch.e_target_kwh[t, c]),
+                               e_min, e_max, float(sch.capacity_kwh[t, c]), float(sch.eta_ch[t, c]),
+                               float(sch.eta_dis[t, c]))
+            else:
+                lp.set_energy(sid, t, e_now)
+        return lambda offset, margin: lp.solve(t, day, offset, margin, problem=pb)
 
 
 def mpc(horizon_steps: int | None = None, forecaster: Forecaster | None = None, voltage_limits: bool = True,
         voltage_model: str = "ac", margin_pu: float = MPC_MARGIN_PU, ac_iterations_per_step: int = 3,
-        max_iterations: int = AC_MAX_ITERATIONS, replan: str = "every_step", lp_backend: str = "highs") -> MPCPolicy:
+        max_iterations: int = AC_MAX_ITERATIONS, replan: str = "every_step", lp_backend: str = "warm",
+        early_charging_aud_per_kwh_step: float = MPC_EARLY_CHARGING_AUD_PER_KWH_STEP) -> MPCPolicy:
     """A model-predictive controller that re-solves the oracle's LP every step on what is known then.
 
     Args:
@@ -439,15 +481,21 @@ def mpc(horizon_steps: int | None = None, forecaster: Forecaster | None = None, 
         max_iterations: LP solves of the AC iteration where no previous plan exists (first step).
         replan: when to plan again, one of :data:`REPLAN_RULES` (``"every_step"``, default, or
             ``"arrival"``: at arrivals and wherever the last plan no longer holds).
-        lp_backend: the LP back end, one of :data:`~evsafe.baselines.oracle_lp.LP_BACKENDS`.
+        lp_backend: the LP back end, one of :data:`MPC_LP_BACKENDS`: ``"warm"`` (default: one HiGHS
+            model per day edited between solves, :class:`~evsafe.baselines.receding_lp.RecedingDayLP`;
+            with ``horizon_steps`` set, ``"highs"`` is used), ``"highs"`` (a fresh HiGHS model per
+            solve) or ``"cvxpy"`` (the reference formulation).
+        early_charging_aud_per_kwh_step: tie-break between equally priced plans, AUD per kWh and
+            step of delay (default :data:`MPC_EARLY_CHARGING_AUD_PER_KWH_STEP`; 0: none).
 
     Raises:
         ValueError: a bad argument (named).
     """
     return MPCPolicy(horizon_steps=horizon_steps, forecaster=forecaster, voltage_limits=voltage_limits,
                      voltage_model=voltage_model, margin_pu=margin_pu, ac_iterations_per_step=ac_iterations_per_step,
-                     max_iterations=max_iterations, replan=replan, lp_backend=lp_backend)
+                     max_iterations=max_iterations, replan=replan, lp_backend=lp_backend,
+                     early_charging_aud_per_kwh_step=early_charging_aud_per_kwh_step)
 
 
-__all__ = ["MPC_MARGIN_PU", "PLAN_DEVIATION_TOL_KWH", "REPLAN_RULES", "Forecast", "Forecaster", "MPCPolicy", "PerfectForecaster", "TrainMeanForecaster",
+__all__ = ["MPC_EARLY_CHARGING_AUD_PER_KWH_STEP", "MPC_LP_BACKENDS", "MPC_MARGIN_PU", "PLAN_DEVIATION_TOL_KWH", "REPLAN_RULES", "Forecast", "Forecaster", "MPCPolicy", "PerfectForecaster", "TrainMeanForecaster",
            "mpc", "receding_scenario"]

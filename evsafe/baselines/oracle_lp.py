@@ -90,6 +90,11 @@ class OracleProblem(NamedTuple):
     # per-bus base load of a day, (p_kw, q_kvar) each (n_steps, n_bus) (the env's base_load
     # "network"); None: base_p_kw / base_q_kvar x the scenario's base_load_multiplier ("mix")
     base_load: Callable[[Scenario], tuple[np.ndarray, np.ndarray]] | None = None
+    # tie-break of equally priced schedules: a cost of this much per kWh drawn and per step of
+    # delay (step k of the day costs k x this per kWh), so of two plans that cost the same the LP
+    # takes the one that charges earlier (the MPC's; 0, the oracle's: the paper's objective exactly).
+    # Not part of objective_aud.
+    early_charging_aud_per_kwh_step: float = 0.0
 
 
 class OracleSchedule(NamedTuple):
@@ -337,6 +342,8 @@ def _solve_cvxpy(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
         cons += [v >= pb.v_lower_pu + pb.limit_margin_pu - slack, v <= pb.v_upper_pu - pb.limit_margin_pu + slack]
         penalty = pb.slack_penalty_aud_per_pu * cp.sum(slack)
 
+    if pb.early_charging_aud_per_kwh_step and n_pairs:
+        penalty = penalty + cp.sum(cp.multiply(pb.early_charging_aud_per_kwh_step * t_idx * dt, p_ch))
     prob = cp.Problem(cp.Minimize(objective + penalty), cons)
     try:
         with _native_stdout_silenced():
@@ -454,7 +461,7 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
     cols, rows = _Columns(), _Rows()
 
     # eqs. (1)-(2): charger limits as bounds; eq. (5): energy bounds on the state variable
-    c_ch = cols.add(n_pairs, 0.0, charge_kw[ch_idx])
+    c_ch = cols.add(n_pairs, 0.0, charge_kw[ch_idx], pb.early_charging_aud_per_kwh_step * t_idx * dt)
     c_dis = cols.add(n_pairs, 0.0, discharge_kw[ch_idx])
     c_e = cols.add(n_pairs, sess.e_min_kwh[session], sess.e_max_kwh[session])
     # eq. (4): E_k - E_{k-1} - eta^ch dt p^ch_k + dt / eta^dis p^dis_k = E^arr (first pair) or 0
@@ -581,7 +588,9 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
         solver = highspy.Highs()
         solver.setOptionValue("output_flag", False)
         solver.passModel(lp)
-        solver.run()
+        run_status = solver.run()
+    if run_status == highspy.HighsStatus.kError:
+        raise OracleError(f"oracle: HiGHS failed on scenario {scenario.name!r} (run status kError)")
     status = solver.getModelStatus()
     if status != highspy.HighsModelStatus.kOptimal:
         raise OracleError(f"oracle: scenario {scenario.name!r} solved with HiGHS status "
@@ -786,7 +795,8 @@ def unplanned_violations(v_pu: np.ndarray, v_plan_pu: np.ndarray, v_lower_pu: fl
 def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, injections: Injections | None = None,
                         max_iterations: int = AC_MAX_ITERATIONS, margin_pu: float = AC_MARGIN_PU,
                         refine: bool = True, initial_offset_pu: np.ndarray | None = None,
-                        max_rounds: int = 10, exclusivity: str = "all", backend: str = "highs") -> OracleSchedule:
+                        max_rounds: int = 10, exclusivity: str = "all", backend: str = "highs",
+                        lp: Callable[[np.ndarray | None, float], OracleSchedule] | None = None) -> OracleSchedule:
     """The oracle day planned on AC-corrected LinDistFlow voltages, iterated against exact AC.
 
     Iteration ``k = 1, 2, ...`` (at most ``max_iterations`` LP solves):
@@ -840,6 +850,9 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
         initial_offset_pu: offset of the first solve, p.u., ``(n_steps, n_bus)`` (default zeros).
         max_rounds, exclusivity, backend: exclusivity rounds, rule and LP back end of each LP solve
             (:func:`solve_oracle_day`).
+        lp: ``lp(offset_pu, limit_margin_pu) -> OracleSchedule`` solves the LP instead of
+            :func:`solve_oracle_day` (the MPC's warm-started model,
+            :class:`~evsafe.baselines.receding_lp.RecedingDayLP`); the other LP arguments are then unused.
 
     Raises:
         ValueError: a bad argument (named).
@@ -871,8 +884,11 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
     log: list[tuple[int, int, int, float]] = []
     stalled = 0
     for k in range(1, int(max_iterations) + 1):
-        sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset, exclusivity=exclusivity,
-                                 backend=backend)
+        if lp is not None:
+            sched = lp(_check_offset(offset, scenario, problem), pb.limit_margin_pu)
+        else:
+            sched = solve_oracle_day(scenario, pb, max_rounds=max_rounds, voltage_offset_pu=offset,
+                                     exclusivity=exclusivity, backend=backend)
         try:
             v_ac = replay_voltages(station_net_kw(sched.p_kw, scenario, problem.stations), inj, ac_model)
         except PowerFlowDivergedError as err:

@@ -1,0 +1,195 @@
+"""Residual control (``evsafe.envs.ResidualAction``, ``train.base``): the untrained residual policy is
+its base to the cent, corrections never leave reachable demand unmet, and bad input is refused.
+
+Days are hand-built with 24 one-hour steps and two stations, so that the MPC base plans in a
+fraction of a second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from evsafe.baselines import mpc, rule_based, uncontrolled
+from evsafe.data import EVSessions, Scenario
+from evsafe.data.scenario_set import ScenarioSet
+from evsafe.envs import BaseActionCache, EVChargingGridEnv, ResidualAction
+from evsafe.evaluation import evaluate
+from evsafe.grid import StationSpec
+from evsafe.training.config import ExperimentConfig, with_overrides
+from evsafe.training.run import build_model
+
+N, DT = 24, 1.0
+STATIONS = (StationSpec(bus=17, n_chargers=3, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),
+            StationSpec(bus=32, n_chargers=2, charge_kw=11.0, discharge_kw=11.0, pv_kwp=10.0))
+HOURS = np.arange(N)
+BUY = np.where((HOURS >= 17) & (HOURS < 21), 0.40, np.where((HOURS >= 9) & (HOURS < 17), 0.22, 0.15))
+SUN = np.clip(np.sin((HOURS + 0.5 - 6.0) / 12.0 * np.pi), 0.0, None)
+POWER_ENV = dict(action_mode="power", action_granularity="charger", trading="agent", observation="extended",
+                 voltage_model="ac")
+
+
+def _sessions(rows) -> EVSessions:
+    st, ch, a, d, e0, e1 = (list(c) for c in zip(*rows, strict=True))
+    n = len(rows)
+    return EVSessions(station=st, charger=ch, arrival_step=a, departure_step=d, e_arrival_kwh=e0, e_target_kwh=e1,
+                      capacity_kwh=[60.0] * n, e_min_kwh=[6.0] * n, e_max_kwh=[54.0] * n,
+                      eta_ch=[0.95] * n, eta_dis=[0.95] * n)
+
+
+def _day(name: str, rows, sell_level: float = 0.05, load: float = 0.5) -> Scenario:
+    sell = np.full(N, sell_level) + 0.03 * np.cos(HOURS / N * 2 * np.pi)
+    mult = load * (0.6 + 0.4 * np.sin(np.clip(HOURS - 6, 0, None) / 18.0 * np.pi))
+    return Scenario(name, DT, BUY, sell, 0.5 * (BUY + sell), np.outer(SUN, [13.0, 10.0]), mult, _sessions(rows),
+                    EVSessions.empty())
+
+
+# every target is reachable at full power during the stay (feasible days)
+ROWS_A = [(0, 0, 1, 9, 20.0, 40.0), (0, 1, 6, 20, 15.0, 45.0), (0, 2, 3, 15, 10.0, 35.0),
+          (1, 0, 12, 24, 25.0, 50.0), (1, 1, 2, 22, 20.0, 50.0)]
+ROWS_B = [(0, 0, 0, 12, 30.0, 50.0), (0, 1, 8, 18, 10.0, 30.0), (0, 2, 14, 24, 20.0, 44.0),
+          (1, 0, 4, 16, 15.0, 40.0), (1, 1, 10, 23, 12.0, 35.0)]
+TRAIN = (_day("train-a", ROWS_B, sell_level=0.03, load=0.45), _day("train-b", ROWS_A, sell_level=0.07, load=0.55))
+TEST = (_day("test-a", ROWS_A), _day("test-b", ROWS_B, sell_level=0.06, load=0.6))
+
+
+def _scenarios() -> ScenarioSet:
+    return ScenarioSet(train=TRAIN, test=TEST, stations=STATIONS, dt_h=DT, source="hand-built")
+
+
+def _power_env(scenarios=None) -> EVChargingGridEnv:
+    return EVChargingGridEnv(scenarios=scenarios or _scenarios(), **POWER_ENV)
+
+
+def _config(algo: str, base: str) -> ExperimentConfig:
+    return with_overrides(ExperimentConfig(), algo=algo, train={"base": base},
+                          algo_params={"sacl": {"cost_limit": 1.0, "cost_limit_fraction": None}})
+
+
+@pytest.mark.parametrize("algo", ["sacl", "sac", "ddpg"])
+@pytest.mark.parametrize("base_mode", ["shadow", "live"])
+def test_untrained_residual_policy_is_its_base_to_the_cent(algo, base_mode):
+    scenarios = _scenarios()
+    reference = evaluate(mpc(), env=_power_env(scenarios)).days
+    env = ResidualAction(_power_env(scenarios), mpc(), base_mode=base_mode)
+    model = build_model(_config(algo, "mpc"), env, tensorboard_log=None)
+    residual = evaluate(model, env=env).days
+    assert len(residual) == 2
+    np.testing.assert_allclose(residual["cost_aud"], reference["cost_aud"], rtol=0, atol=0.005)
+    np.testing.assert_array_equal(residual["vvn"], reference["vvn"])
+    assert reference["cost_aud"].sum() > 1.0  # the base does charge
+
+
+def _random_base(seed: int):
+    rng = np.random.default_rng(seed)
+
+    class RandomBase:
+        def begin_day(self, env):
+            self.n = env.n_chargers + env.n_stations
+
+        def act(self, obs):
+            return rng.uniform(-1.0, 1.0, self.n)
+
+    return RandomBase()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_corrections_never_leave_reachable_demand_unmet(seed):
+    # any base (here one that plays random powers, V2G included) and any corrections: every EV of
+    # the two feasible days leaves with its target
+    rng = np.random.default_rng(100 + seed)
+    env = ResidualAction(_power_env(), _random_base(seed), base_mode="live")
+    days = evaluate(lambda obs: rng.uniform(-1.0, 1.0, env.action_space.shape), env=env).days
+    assert days["unfinished_kwh"].max() <= 1e-9
+    # the same random base played unwrapped does leave demand unmet (so the check can fail)
+    bare = evaluate(_random_base(seed), env=_power_env()).days
+    assert bare["unfinished_kwh"].sum() > 1.0
+
+
+def test_corrections_reach_both_ends_of_the_deadline_interval():
+    env = ResidualAction(_power_env(), uncontrolled(), base_mode="live")
+    obs, _ = env.reset(options={"split": "test", "day": 1})
+    inner = env.unwrapped
+    # step 0: EV (0, 0) with 20 kWh to go and 12 steps left: +1 charges at 22 kW (full rating),
+    # -1 discharges as far as the deadline allows (here the full 22 kW V2G rating)
+    up, _ = env.residual_powers(np.ones(2))
+    down, _ = env.residual_powers(-np.ones(2))
+    assert inner.charger_request(up).p_kw[0] == pytest.approx(22.0)
+    assert inner.charger_request(down).p_kw[0] == pytest.approx(-22.0)
+    # -1 at every step: each EV gives back all it can and still leaves with its target; where it
+    # must charge (no slack left) it charges at least that
+    obs, _ = env.reset(options={"split": "test", "day": 1})
+    bound_steps, done = 0, False
+    while not done:
+        must = inner.deadline_floor_kw()
+        down, _ = env.residual_powers(-np.ones(2))
+        p = inner.charger_request(down).p_kw
+        assert np.all(p[must > 0] >= must[must > 0] - 1e-9)
+        bound_steps += int(np.any(must > 0))
+        obs, _, done, _, info = env.step(-np.ones(2))
+        assert info["unmet_kwh"] <= 1e-9
+    assert bound_steps > 0
+
+
+def test_observation_gains_the_base_power_per_station():
+    env = ResidualAction(_power_env(), uncontrolled(), base_mode="shadow")
+    obs, _ = env.reset(options={"split": "test", "day": 0})
+    block = env.obs_slices["base_action"]
+    assert obs.shape == env.observation_space.shape and block.stop == obs.shape[0]
+    obs, *_ = env.step(np.zeros(2))  # step 1: EV (0, 0) charges at full power under uncontrolled
+    assert obs[block][0] == pytest.approx(22.0 / 66.0, abs=1e-6)
+    assert obs[block][1] == 0.0  # station 1's first EV arrives at step 2
+    assert env.observation_space.contains(obs)
+
+
+def test_shadow_actions_are_cached_and_shared():
+    cache = BaseActionCache()
+    a = ResidualAction(_power_env(), rule_based(), cache=cache)
+    b = ResidualAction(_power_env(), rule_based(), cache=cache)
+    a.reset(options={"split": "test", "day": 0})
+    assert len(cache) == 1
+    b.reset(options={"split": "test", "day": 0})
+    assert len(cache) == 1
+    b.reset(options={"split": "test", "day": 1})
+    assert len(cache) == 2
+
+
+def test_shadow_cache_on_disk_is_read_back(tmp_path):
+    first = BaseActionCache(tmp_path)
+    ResidualAction(_power_env(), rule_based(), cache=first).reset(options={"split": "test", "day": 0})
+    files = list(tmp_path.glob("*.npy"))
+    assert len(files) == 1
+    second = BaseActionCache(tmp_path)
+    env = ResidualAction(_power_env(), rule_based(), cache=second)
+    env.reset(options={"split": "test", "day": 0})
+    key = files[0].stem
+    np.testing.assert_array_equal(second.get(key), first.get(key))
+
+
+def test_bad_inputs_are_refused():
+    with pytest.raises(ValueError, match="power actions"):
+        ResidualAction(EVChargingGridEnv(scenarios=_scenarios(), action_mode="deadline_g2v",
+                                         action_granularity="station", trading="greedy"), uncontrolled())
+    with pytest.raises(ValueError, match="base_mode"):
+        ResidualAction(_power_env(), uncontrolled(), base_mode="later")
+    with pytest.raises(ValueError, match="begin_day"):
+        ResidualAction(_power_env(), object())
+    env = ResidualAction(_power_env(), uncontrolled())
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(np.zeros(2))
+    env.reset(options={"split": "test", "day": 0})
+    with pytest.raises(ValueError, match="non-finite values at indices \\[1\\]"):
+        env.step(np.array([0.0, np.nan]))
+    with pytest.raises(ValueError, match="2 entries"):
+        env.step(np.zeros(3))
+    _, _, _, _, info = env.step(np.array([3.0, 0.0]))
+    assert info["residual_action_clipped"] == pytest.approx(2.0)
+
+
+def test_config_checks_the_base_keys():
+    with pytest.raises(ValueError, match="train.base must be one of"):
+        with_overrides(ExperimentConfig(), train={"base": "oracle"})
+    with pytest.raises(ValueError, match="train.base_mode must be one of"):
+        with_overrides(ExperimentConfig(), train={"base": "mpc", "base_mode": "ghost"})
+    with pytest.raises(ValueError, match="'batched' does not step a residual learner"):
+        with_overrides(ExperimentConfig(), train={"base": "mpc", "vec_env": "batched"})
