@@ -7,7 +7,7 @@
     evsafe baseline uncontrolled|rule_based|mpc|oracle|oracle_unconstrained [--config FILE] [--preset P] [--network NAME]
                     [--voltage-model ...] [--safety-filter] [--data-dir DIR] [--out DIR] [--no-progress]
     evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed|stressed_spot] [--workers N] [--backend local|ray] [--out DIR]
-                     [--no-safety-filter] [--filtered-training-seeds N]
+                     [--no-safety-filter] [--filtered-training-seeds N] [--residual-base mpc|none|...]
     evsafe tune --algo sacl|sac|ddpg [--trials N] [--budget DAYS] [--seed N] [--config FILE] [--out DIR]
 
 ``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
@@ -108,9 +108,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, help="override the training episodes of every run")
     p.add_argument("--no-beta-sweep", action="store_true", help="skip the beta in {0, 0.5, 1} sweep (Fig. 4)")
     p.add_argument("--no-safety-filter", action="store_true",
-                   help="skip the +filter rows (every learner, uncontrolled and rule_based behind the safety filter)")
+                   help="skip the +filter rows (every learner, uncontrolled, rule_based and mpc behind the safety filter)")
     p.add_argument("--filtered-training-seeds", type=int,
                    help="seeds of SACL and SAC also trained behind the safety filter (Fig. 6); default 1, 0 skips")
+    p.add_argument("--residual-base", choices=RESIDUAL_BASES, default="mpc",
+                   help="also train every algorithm as a residual learner on this reference policy "
+                        "(rows '<algo> (residual on <base>)'); default mpc, none skips")
     p.add_argument("--data-dir", help="real data folder (acn/, aemo/, elia/); default: embedded scenarios")
     _add_preset(p)
     p.add_argument("--out", default="results", help="results folder (default: ./results)")
@@ -208,7 +211,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         quick=args.quick, seeds=args.seeds, backend=args.backend, address=args.address,
         episodes=args.episodes, beta_sweep=not args.no_beta_sweep, data_dir=args.data_dir, preset=args.preset,
         progress=not args.no_progress, safety_filter=not args.no_safety_filter,
-        filtered_training_seeds=args.filtered_training_seeds, **workers,
+        filtered_training_seeds=args.filtered_training_seeds, residual_base=args.residual_base, **workers,
     )
     table = reproduce(options, out_dir=Path(args.out), base_config=base)
     print(table)

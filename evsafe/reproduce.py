@@ -56,8 +56,11 @@ TABLE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu",
 REFERENCE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based", "mpc", "oracle", "oracle_unconstrained")
 POLICY_ORDER: tuple[str, ...] = (*ALGOS, *REFERENCE_POLICIES)
 BETA_SWEEP: tuple[float, ...] = (0.0, 0.5, 1.0)
-#: The reference policies also evaluated behind the safety filter (the others plan their own limits).
-FILTERED_REFERENCE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based")
+#: The reference policies also evaluated behind the safety filter (the oracles plan their own limits).
+FILTERED_REFERENCE_POLICIES: tuple[str, ...] = ("uncontrolled", "rule_based", "mpc")
+#: Default ``residual_base``: the learners are also trained as residuals on the MPC (rows
+#: ``<algo> (residual on mpc)``).
+RESIDUAL_BASE = "mpc"
 #: The algorithms also trained behind the safety filter (``filtered_training_seeds`` seeds each).
 FILTERED_TRAINING_ALGOS: tuple[str, ...] = ("sacl", "sac")
 #: Default ``filtered_training_seeds``: one filtered training run per algorithm of
@@ -105,6 +108,10 @@ class ReproduceOptions:
             the voltage safety filter (the config's ``safety_filter`` settings) for the ``+filter`` rows.
         filtered_training_seeds: seeds of SACL and SAC also trained behind the filter (``None``:
             :data:`FILTERED_TRAINING_SEEDS`; 0: none, then Fig. 6 is not drawn).
+        residual_base: also train every algorithm (the template's seeds) as a residual learner on
+            this reference policy (``train.base``; default :data:`RESIDUAL_BASE`), rows
+            ``<algo> (residual on <base>)``; ``"none"``: no residual runs. Their shadow base's
+            actions are kept in ``out_dir/base_cache`` and shared by the runs.
     """
 
     quick: bool = False
@@ -119,6 +126,7 @@ class ReproduceOptions:
     progress: bool = False
     safety_filter: bool = True
     filtered_training_seeds: int | None = None
+    residual_base: str = RESIDUAL_BASE
 
 
 @dataclass(frozen=True)
@@ -135,35 +143,48 @@ class RunSpec:
     run_dir: str = field(compare=False, default="")
     safety_filter: bool = False
     evaluate_filtered: bool = field(compare=False, default=False)
+    base: str = "none"
 
     @property
     def name(self) -> str:
-        return run_name(self.algo, self.seed, self.beta, self.safety_filter)
+        return run_name(self.algo, self.seed, self.beta, self.safety_filter, self.base)
 
 
-def run_name(algo: str, seed: int, beta: float, safety_filter: bool = False) -> str:
+def run_name(algo: str, seed: int, beta: float, safety_filter: bool = False, base: str = "none") -> str:
     """Folder name of a training run of the sweep, e.g. ``sacl_seed0_beta0.5`` (``..._filter``
-    when trained behind the safety filter)."""
-    return f"{algo}_seed{seed}_beta{beta:g}" + ("_filter" if safety_filter else "")
+    when trained behind the safety filter, ``..._residual_mpc`` for a residual learner on the MPC)."""
+    return (f"{algo}_seed{seed}_beta{beta:g}" + ("_filter" if safety_filter else "")
+            + ("" if base == "none" else f"_residual_{base}"))
+
+
+def learner_label(algo: str, base: str = "none") -> str:
+    """A learner's row in Table I: ``sacl``, or ``sacl (residual on mpc)`` for a residual learner."""
+    return algo if base == "none" else f"{algo} (residual on {base})"
 
 
 def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir: Path,
-                filtered_training_seeds: int = 0, evaluate_filtered: bool = False) -> list[RunSpec]:
+                filtered_training_seeds: int = 0, evaluate_filtered: bool = False,
+                residual_base: str = "none") -> list[RunSpec]:
     """Training runs of the sweep, in a fixed order: algos x seeds at the base beta, then the beta
-    sweep, then :data:`FILTERED_TRAINING_ALGOS` x ``filtered_training_seeds`` behind the filter."""
+    sweep, then :data:`FILTERED_TRAINING_ALGOS` x ``filtered_training_seeds`` behind the filter,
+    then (``residual_base`` other than ``"none"``) algos x seeds as residual learners on that base."""
     base_beta = float(base.env.beta)
-    wanted: list[tuple[str, int, float, bool]] = [(a, s, base_beta, False) for a in ALGOS for s in range(n_seeds)]
+    wanted: list[tuple[str, int, float, bool, str]] = [(a, s, base_beta, False, "none") for a in ALGOS
+                                                       for s in range(n_seeds)]
     if beta_sweep:
-        wanted += [("sacl", 0, b, False) for b in BETA_SWEEP if not math.isclose(b, base_beta)]
-    wanted += [(a, s, base_beta, True) for a in FILTERED_TRAINING_ALGOS for s in range(filtered_training_seeds)]
+        wanted += [("sacl", 0, b, False, "none") for b in BETA_SWEEP if not math.isclose(b, base_beta)]
+    wanted += [(a, s, base_beta, True, "none") for a in FILTERED_TRAINING_ALGOS for s in range(filtered_training_seeds)]
+    if residual_base != "none":
+        wanted += [(a, s, base_beta, False, residual_base) for a in ALGOS for s in range(n_seeds)]
     specs = []
-    for algo, seed, beta, filtered in wanted:
-        name = run_name(algo, seed, beta, filtered)
+    for algo, seed, beta, filtered, res_base in wanted:
+        name = run_name(algo, seed, beta, filtered, res_base)
+        train = {} if res_base == "none" else {"base": res_base, "base_cache_dir": str((out_dir / "base_cache").resolve())}
         raw = with_overrides(base, algo=algo, seed=seed, beta=beta, source=name,
-                             safety_filter={"enabled": filtered}).to_dict()
+                             safety_filter={"enabled": filtered}, train=train).to_dict()
         run_dir = (out_dir / "runs" / name).resolve()
         specs.append(RunSpec(algo, seed, beta, raw, str(run_dir), safety_filter=filtered,
-                             evaluate_filtered=evaluate_filtered and not filtered))
+                             evaluate_filtered=evaluate_filtered and not filtered, base=res_base))
     return specs
 
 
@@ -185,7 +206,8 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     result, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation", record_steps=True)
     totals = result.totals
     row = {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "safety_filter": spec.safety_filter,
-           "run_dir": spec.run_dir, "status": "ok", "error": "", **{k: float(v) for k, v in totals.items()}}
+           "base": spec.base, "run_dir": spec.run_dir, "status": "ok", "error": "",
+           **{k: float(v) for k, v in totals.items()}}
     if spec.evaluate_filtered:
         filtered, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation_filter", safety_filter=True)
         row.update({f"{k}_filtered": float(v) for k, v in filtered.totals.items()})
@@ -259,7 +281,7 @@ def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
         except Exception as err:  # noqa: BLE001 - reported in the results, never swallowed
             error = f"{type(err).__name__}: {err}"
     return {"algo": spec.algo, "seed": spec.seed, "beta": spec.beta, "safety_filter": spec.safety_filter,
-            "run_dir": spec.run_dir, "status": "failed", "error": error}
+            "base": spec.base, "run_dir": spec.run_dir, "status": "failed", "error": error}
 
 
 def quick_config(base: ExperimentConfig | None = None) -> ExperimentConfig:
@@ -287,7 +309,7 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     if n_filtered < 0:
         raise ValueError(f"--filtered-training-seeds must be >= 0, got {n_filtered}")
     specs = sweep_specs(base, n_seeds, options.beta_sweep, out_dir, filtered_training_seeds=n_filtered,
-                        evaluate_filtered=options.safety_filter)
+                        evaluate_filtered=options.safety_filter, residual_base=options.residual_base)
     references = baseline_specs(base, out_dir, options.safety_filter)
     slow = [r for r in references if r.name in SLOW_REFERENCE_POLICIES]
     tasks = [*slow, *specs, *(r for r in references if r.name not in SLOW_REFERENCE_POLICIES)]
@@ -393,16 +415,23 @@ def table1(runs: pd.DataFrame, baselines: dict[str, pd.Series], beta: float) -> 
     floor_cost = float(baselines["oracle_unconstrained"]["cost_aud"])
     if len(runs) and "safety_filter" not in runs:
         runs = runs.assign(safety_filter=False)
+    if len(runs) and "base" not in runs:
+        runs = runs.assign(base="none")
     rows, late = [], []
     trained_filtered = runs["safety_filter"].fillna(False).astype(bool) if len(runs) else None
-    for algo in ALGOS:
-        at_beta = (runs["algo"] == algo) & np.isclose(runs["beta"], beta) if len(runs) else None
+    residual_bases = sorted({b for b in runs["base"].fillna("none") if b != "none"}) if len(runs) else []
+    for algo, res_base in [(a, "none") for a in ALGOS] + [(a, b) for b in residual_bases for a in ALGOS]:
+        of_base = (runs["base"].fillna("none") == res_base) if len(runs) else None
+        at_beta = (runs["algo"] == algo) & np.isclose(runs["beta"], beta) & of_base if len(runs) else None
         mine = runs[at_beta & ~trained_filtered] if len(runs) else runs
+        if res_base != "none" and not len(mine):
+            continue
         ok = mine[mine["status"] == "ok"] if len(mine) else mine
-        base_row = _learner_row(algo, ok, len(mine) - len(ok))
+        label = learner_label(algo, res_base)
+        base_row = _learner_row(label, ok, len(mine) - len(ok))
         rows.append(base_row)
         if len(mine) and "cost_aud_filtered" in mine:
-            row = _learner_row(algo + FILTER_SUFFIX, ok, len(mine) - len(ok), suffix="_filtered")
+            row = _learner_row(label + FILTER_SUFFIX, ok, len(mine) - len(ok), suffix="_filtered")
             row["filter_cost_aud"] = row["cost_aud"] - base_row["cost_aud"]
             rows.append(row)
         if len(runs) and (at_beta & trained_filtered).any():
@@ -458,5 +487,5 @@ def table1_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["ReproduceOptions", "RunSpec", "idle_safe_days", "reproduce", "run_one", "sweep_specs", "table1",
+__all__ = ["ReproduceOptions", "RunSpec", "idle_safe_days", "learner_label", "reproduce", "run_one", "sweep_specs", "table1",
            "table1_markdown"]

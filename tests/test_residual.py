@@ -111,11 +111,15 @@ def test_corrections_reach_both_ends_of_the_deadline_interval():
     obs, _ = env.reset(options={"split": "test", "day": 1})
     inner = env.unwrapped
     # step 0: EV (0, 0) with 20 kWh to go and 12 steps left: +1 charges at 22 kW (full rating),
-    # -1 discharges as far as the deadline allows (here the full 22 kW V2G rating)
+    # -1 goes down to the least charging that still reaches the target, here 0 kW (no V2G is added
+    # to a base that does not discharge)
     up, _ = env.residual_powers(np.ones(2))
     down, _ = env.residual_powers(-np.ones(2))
     assert inner.charger_request(up).p_kw[0] == pytest.approx(22.0)
-    assert inner.charger_request(down).p_kw[0] == pytest.approx(-22.0)
+    assert inner.charger_request(down).p_kw[0] == pytest.approx(0.0)
+    half = ResidualAction(_power_env(), uncontrolled(), base_mode="live", scale=0.5)
+    half.reset(options={"split": "test", "day": 1})
+    assert half.unwrapped.charger_request(half.residual_powers(-np.ones(2))[0]).p_kw[0] == pytest.approx(11.0)
     # -1 at every step: each EV gives back all it can and still leaves with its target; where it
     # must charge (no slack left) it charges at least that
     obs, _ = env.reset(options={"split": "test", "day": 1})

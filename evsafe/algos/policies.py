@@ -132,12 +132,15 @@ class MultiInputPolicy(SACLagrangianPolicy):
         )
 
 
-def zero_actor_output(model: Any) -> None:
+def zero_actor_output(model: Any, log_std: float | None = None) -> None:
     """Set the weights and bias of the actor's output layer (the mean action's ``Linear``) to zero,
     in place, so the deterministic action of every observation is 0 (``tanh(0)`` for SAC / SACL,
     the last ``Linear`` before DDPG's ``Tanh``); the target actor, where there is one, is synced.
 
-    A residual learner (:class:`evsafe.envs.ResidualAction`) then starts as its base.
+    A residual learner (:class:`evsafe.envs.ResidualAction`) then starts as its base. With
+    ``log_std`` (SAC / SACL only) the log-std head's weights are zeroed too and its bias set to
+    ``log_std``, so the policy's first explorations stay near the base (std ``exp(log_std)`` before
+    the ``tanh``).
 
     Raises:
         ValueError: the model's actor has no ``mu`` output layer of that form.
@@ -152,5 +155,12 @@ def zero_actor_output(model: Any) -> None:
     with th.no_grad():
         layer.weight.zero_()
         layer.bias.zero_()
+    if log_std is not None:
+        head = getattr(model.actor, "log_std", None)
+        if not isinstance(head, th.nn.Linear):
+            raise ValueError(f"zero_actor_output: {type(model).__name__}'s actor has no Linear log_std head")
+        with th.no_grad():
+            head.weight.zero_()
+            head.bias.fill_(float(log_std))
     if getattr(model, "actor_target", None) is not None:
         model.actor_target.load_state_dict(model.actor.state_dict())

@@ -119,6 +119,8 @@ class RecedingDayLP:
         self._v_rows: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}  # side -> (t, b, row, slack)
         self._v_kept = {+1: np.zeros((n, self.n_bus), bool), -1: np.zeros((n, self.n_bus), bool)}
         self._exclusive: list[tuple[int, int, int, int]] = []  # (step, pair column p_ch, z column, row)
+        #: solves that did not end optimal from the previous basis and were repeated from scratch
+        self.cold_restarts = 0
 
     # --- building blocks ---------------------------------------------------------------------------
     def _cols(self, n: int, lower: Any, upper: Any, cost: Any = 0.0, entries=None) -> np.ndarray:
@@ -357,6 +359,11 @@ class RecedingDayLP:
         if self.h.run() == highspy.HighsStatus.kError:
             raise OracleError(f"mpc: HiGHS failed on the receding LP of {day.name!r} (run status kError)")
         status = self.h.getModelStatus()
+        if status != highspy.HighsModelStatus.kOptimal:  # a warm start gone wrong: once more from scratch
+            self.cold_restarts += 1
+            self.h.clearSolver()
+            self.h.run()
+            status = self.h.getModelStatus()
         if status != highspy.HighsModelStatus.kOptimal:
             raise OracleError(f"mpc: the receding LP of {day.name!r} solved with HiGHS status "
                               f"{self.h.modelStatusToString(status)!r}")

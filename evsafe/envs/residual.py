@@ -7,27 +7,36 @@ powers and trading actions); the agent's action ``c`` in ``[-1, 1]^{n_stations}`
 charger ``i`` of station ``s`` from the base's power ``b_i`` towards the ends of its
 *deadline-feasible interval* ``[lo_i, hi_i]``:
 
-* ``lo_i``: the most V2G that still lets the EV reach its target by charging at full power
-  afterwards (the ``a = -1`` anchor of :func:`evsafe.envs.physics.deadline_power_kw`);
+* ``lo_i``: the least charging that still lets the EV reach its target by charging at full
+  power afterwards (``p_must``, the ``a = 0`` anchor of :func:`evsafe.envs.physics.deadline_power_kw`),
+  or the base's own power where the base discharges below it (V2G down to the most that keeps the
+  target reachable is allowed to the base, not added by a correction: a correction that sells
+  now forces a recharge later, a trap a learner falls into long before it sees the recharge);
 * ``hi_i``: full power up to ``E^max`` (the upper end of eqs. 1, 2, 5): charging above the
   target, energy that can be given back later;
 * ``p_i = b_i + c_s (hi_i - b_i)`` for ``c_s >= 0`` and ``p_i = b_i + c_s (b_i - lo_i)`` for
-  ``c_s < 0``, where ``b_i`` is the base's power projected onto ``[lo_i, hi_i]``.
+  ``c_s < 0``, where ``b_i`` is the base's power projected onto ``[lo_i, hi_i]`` and ``c_s`` is the
+  agent's entry times ``scale`` (``0 < scale <= 1``).
 
 So no correction can leave reachable demand unmet: every power is inside the interval that
-keeps the target reachable, whatever the base does (a base power outside it is projected, and the
-kW moved is reported in ``info["residual_base_projected_kw"]``). At ``c = 0`` a station's chargers
+keeps the target reachable, whatever the base does (a base power outside ``[p_v2g, hi_i]``, the
+most V2G that keeps the target reachable to full power, is projected onto it, and the kW moved is
+reported in ``info["residual_base_projected_kw"]``). At ``c = 0`` a station's chargers
 play the base's own action entries unchanged, so a policy whose actions are zero is its base,
 to the bit, wherever the base is deadline-feasible. Trading actions are the base's.
 
 Where the base acts (``base_mode``):
 
 * ``"shadow"`` (default): the base plays the day in a copy of the env (the same scenario set and
-  configuration) with its own actions, and its action of step ``t`` is the base action of step
-  ``t`` in the wrapped env. The copy sees the same exogenous data (prices, PV, base load, EV
-  arrivals) up to step ``t`` as the real system, so this is causal and deployable (a digital
-  twin running the base); its actions do not depend on the agent, so they are computed once per
-  day and kept in a :class:`BaseActionCache` that several wrappers may share.
+  configuration) with its own actions. The copy sees the same exogenous data (prices, PV, base
+  load, EV arrivals) up to step ``t`` as the real system, so this is causal and deployable (a
+  digital twin running the base); its actions do not depend on the agent, so they are computed
+  once per day and kept in a :class:`BaseActionCache` that several wrappers may share. While the
+  wrapped env's EVs hold exactly the shadow's energies, the base action is the shadow's action,
+  bit for bit; once a correction moved them, each charger keeps the shadow's *place* in its
+  deadline interval (:func:`anchor_coordinate`: e.g. "fastest to the target", "half way between
+  the least power that still reaches it and that"), applied to its real energy, so an EV the agent
+  charged earlier is not charged above its target by a base that does not know it.
 * ``"live"``: the base acts on the wrapped env itself, from the state the corrections left (an
   MPC then re-plans from the real energies at every step). Each step costs a base decision.
 
@@ -116,13 +125,16 @@ class ResidualAction(gym.Wrapper):
             scenario set, with a voltage model of the same kind).
         base_tag: what identifies the base in the cache's keys (default: its class name and
             attributes); two bases with one tag must play the same actions.
+        scale: the agent's action ``a`` is the correction ``c = scale a`` (``0 < scale <= 1``): a
+            smaller scale keeps the agent, and its exploration, nearer the base.
 
     Raises:
         ValueError: the wrapped env does not take power actions, or a bad ``base_mode``.
     """
 
     def __init__(self, env: gym.Env, base: BasePolicy, base_mode: str = "shadow",
-                 cache: BaseActionCache | None = None, make_shadow_env: Any = None, base_tag: str | None = None) -> None:
+                 cache: BaseActionCache | None = None, make_shadow_env: Any = None, base_tag: str | None = None,
+                 scale: float = 1.0) -> None:
         super().__init__(env)
         inner = env.unwrapped
         cfg = inner.config
@@ -133,6 +145,9 @@ class ResidualAction(gym.Wrapper):
                 f"action_mode={cfg.action_mode!r}, action_granularity={cfg.action_granularity!r}, trading={cfg.trading!r}")
         if base_mode not in BASE_MODES:
             raise ValueError(f"ResidualAction: base_mode must be one of {BASE_MODES}, got {base_mode!r}")
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale <= 1.0:
+            raise ValueError(f"ResidualAction: scale must be a number in (0, 1], got {scale!r}")
+        self.scale = float(scale)
         if not (callable(getattr(base, "begin_day", None)) and callable(getattr(base, "act", None))):
             raise ValueError(f"ResidualAction: base must have begin_day(env) and act(obs), got {type(base).__name__}")
         self.base, self.base_mode = base, base_mode
@@ -166,9 +181,11 @@ class ResidualAction(gym.Wrapper):
         return self._observe(obs), info
 
     def _shadow_actions(self, scenarios: Any, split: str, day: int) -> np.ndarray:
-        """The base's actions of the day, played in the shadow env (cached)."""
+        """The base's day in the shadow env (cached): per step its action, each charger's place
+        in its deadline interval (:func:`anchor_coordinate`) and each charger's energy before the
+        step, side by side, ``(n_steps, n_actions + 2 n_chargers)``."""
         scenario = scenarios.days(split)[day]
-        h = hashlib.sha1(f"{self.base_tag}|{self.env.unwrapped.config!r}|{split}|{int(day)}".encode())
+        h = hashlib.sha1(f"shadow-v2|{self.base_tag}|{self.env.unwrapped.config!r}|{split}|{int(day)}".encode())
         for train_day in scenarios.days("train"):  # what a forecaster may read
             h.update(train_day.name.encode())
         h.update(_scenario_digest(scenario).encode())
@@ -178,17 +195,29 @@ class ResidualAction(gym.Wrapper):
             return cached
         shadow = self._shadow_env(scenarios)
         obs, _ = shadow.reset(options={"split": split, "day": day})
-        self.base.begin_day(shadow.unwrapped)
-        actions = []
+        inner = shadow.unwrapped
+        self.base.begin_day(inner)
+        rows = []
         done = False
         while not done:
             action = np.asarray(self.base.act(obs), dtype=np.float64)
-            actions.append(action)
+            request = inner.charger_request(action)
+            coordinate = anchor_coordinate(request.p_kw, *self._anchors(inner, request))
+            rows.append(np.concatenate([action, coordinate, inner.energy_kwh]))
             obs, _, terminated, truncated, _ = shadow.step(action)
             done = terminated or truncated
-        out = np.stack(actions)
+        out = np.stack(rows)
         self.cache.put(key, out)
         return self.cache.get(key)
+
+    @staticmethod
+    def _anchors(inner: Any, request: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(p_v2g, p_must, p_fast, p_full)`` of every charger at the env's current step, kW."""
+        sch, t = inner.schedule, inner.t
+        p_v2g, p_must, p_fast = physics.deadline_anchors_kw(
+            inner.energy_kwh, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1), request.lower_kw,
+            request.upper_kw, inner.layout.charge_kw, sch.eta_ch[t], sch.eta_dis[t], inner.dt_h)
+        return p_v2g, p_must, p_fast, request.upper_kw
 
     def _shadow_env(self, scenarios: Any) -> Any:
         if self._shadow is None or self._shadow.unwrapped.scenarios is not scenarios:
@@ -203,9 +232,19 @@ class ResidualAction(gym.Wrapper):
 
     def _current_base_action(self) -> np.ndarray:
         inner = self.env.unwrapped
-        if self._day_actions is not None:
-            return self._day_actions[inner.t]
-        return np.asarray(self.base.act(self._last_obs), dtype=np.float64)
+        if self._day_actions is None:  # live
+            return np.asarray(self.base.act(self._last_obs), dtype=np.float64)
+        n_act, n_ch = self.env.action_space.shape[0], inner.n_chargers
+        row = self._day_actions[inner.t]
+        action, coordinate, energy = row[:n_act], row[n_act:n_act + n_ch], row[n_act + n_ch:]
+        if np.array_equal(energy, inner.energy_kwh):  # the shadow's own state: its action, bit for bit
+            return action
+        # the state left the shadow's: the same place in each charger's deadline interval
+        anchors = self._anchors(inner, inner.charger_request(action))
+        p_kw = anchor_power_kw(coordinate, *anchors)
+        out = action.copy()
+        out[:n_ch] = _power_action(p_kw, inner.layout)
+        return out
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
         self._last_obs = obs
@@ -241,21 +280,19 @@ class ResidualAction(gym.Wrapper):
             raise ValueError(f"ResidualAction: the action contains non-finite values at indices "
                              f"{np.flatnonzero(~np.isfinite(c)).tolist()}")
         clipped = float(np.abs(c - np.clip(c, -1.0, 1.0)).sum())
-        c = np.clip(c, -1.0, 1.0)
+        c = self.scale * np.clip(c, -1.0, 1.0)
         base_action = self._base_action
         request = inner.charger_request(base_action)  # the base's powers, projected as the env would
         sch, t, dt = inner.schedule, inner.t, inner.dt_h
-        p_v2g, _, _ = physics.deadline_anchors_kw(
+        p_v2g, p_must, _ = physics.deadline_anchors_kw(
             inner.energy_kwh, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1), request.lower_kw,
             request.upper_kw, inner.layout.charge_kw, sch.eta_ch[t], sch.eta_dis[t], dt)
-        lo, hi = p_v2g, request.upper_kw
-        base_kw = np.minimum(np.maximum(request.p_kw, lo), hi)
+        base_kw = np.minimum(np.maximum(request.p_kw, p_v2g), request.upper_kw)  # deadline-feasible
         projected_kw = float(np.abs(base_kw - request.p_kw).sum())
+        lo, hi = np.minimum(p_must, base_kw), request.upper_kw  # no V2G beyond the base's own
         c_ch = c[inner.layout.station]
         p_kw = np.where(c_ch >= 0.0, base_kw + c_ch * (hi - base_kw), base_kw + c_ch * (base_kw - lo))
-        charge_kw, discharge_kw = inner.layout.charge_kw, inner.layout.discharge_kw
-        a_ch = np.where(p_kw >= 0, p_kw / np.where(charge_kw > 0, charge_kw, 1.0),
-                        p_kw / np.where(discharge_kw > 0, discharge_kw, 1.0))
+        a_ch = _power_action(p_kw, inner.layout)
         n_ch = inner.n_chargers
         keep = (c_ch == 0.0) & (base_kw == request.p_kw)  # the base's own entry, bit for bit
         action = base_action.copy()
@@ -277,6 +314,36 @@ class ResidualAction(gym.Wrapper):
         super().close()
 
 
+def anchor_coordinate(p_kw: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_fast: np.ndarray,
+                      p_full: np.ndarray) -> np.ndarray:
+    """Where each power lies among its charger's deadline anchors, in ``[-1, 1]``: ``-1`` at
+    ``p_v2g`` (most V2G that keeps the target reachable), ``-0.5`` at ``p_must``, ``0`` at ``p_fast``
+    (fastest to the target), ``+1`` at ``p_full`` (full power up to ``E^max``), linear between them
+    (the ``deadline_store`` mapping, :func:`evsafe.envs.physics.deadline_store_power_kw`, inverted;
+    a power outside ``[p_v2g, p_full]`` maps to the nearer end, an empty piece to its anchor)."""
+    p = np.minimum(np.maximum(p_kw, p_v2g), p_full)
+    up = np.divide(p - p_fast, p_full - p_fast, out=np.zeros_like(p), where=p_full > p_fast)
+    mid = -0.5 * np.divide(p_fast - p, p_fast - p_must, out=np.zeros_like(p), where=p_fast > p_must)
+    low = -0.5 - 0.5 * np.divide(p_must - p, p_must - p_v2g, out=np.zeros_like(p), where=p_must > p_v2g)
+    return np.where(p >= p_fast, up, np.where(p >= p_must, mid, low))
+
+
+def anchor_power_kw(coordinate: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_fast: np.ndarray,
+                    p_full: np.ndarray) -> np.ndarray:
+    """The power at ``coordinate`` among the anchors (:func:`anchor_coordinate`'s inverse), kW."""
+    a = np.clip(coordinate, -1.0, 1.0)
+    return np.where(a >= 0.0, p_fast + a * (p_full - p_fast),
+                    np.where(a >= -0.5, p_fast + (-2.0 * a) * (p_must - p_fast),
+                             p_must + (-2.0 * a - 1.0) * (p_v2g - p_must)))
+
+
+def _power_action(p_kw: np.ndarray, layout: Any) -> np.ndarray:
+    """Charger powers as the paper's power actions: ``p / P^ch`` charging, ``p / P^disch`` discharging."""
+    charge_kw, discharge_kw = layout.charge_kw, layout.discharge_kw
+    return np.where(p_kw >= 0, p_kw / np.where(charge_kw > 0, charge_kw, 1.0),
+                    p_kw / np.where(discharge_kw > 0, discharge_kw, 1.0))
+
+
 def _describe(base: Any) -> str:
     """A base's class name and its plain attributes (numbers, strings, booleans), sorted."""
     plain = {k: v for k, v in sorted(vars(base).items()) if isinstance(v, (bool, int, float, str, type(None)))}
@@ -294,4 +361,4 @@ def _scenario_digest(scenario: Any) -> str:
     return h.hexdigest()
 
 
-__all__ = ["BASE_MODES", "BaseActionCache", "BasePolicy", "ResidualAction"]
+__all__ = ["BASE_MODES", "BaseActionCache", "BasePolicy", "ResidualAction", "anchor_coordinate", "anchor_power_kw"]

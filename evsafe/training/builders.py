@@ -65,7 +65,7 @@ def wrap_residual(env: Any, config: ExperimentConfig, cache: Any = None):
     from evsafe.envs.residual import ResidualAction
 
     return ResidualAction(env, reference_policy(config.train.base), base_mode=config.train.base_mode, cache=cache,
-                          base_tag=config.train.base)
+                          scale=config.train.residual_scale)
 
 
 def load_algorithm(cls: type, path: str | Path, **kwargs: Any):

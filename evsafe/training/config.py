@@ -271,6 +271,9 @@ class TrainConfig:
         base_mode: where the base acts, ``"shadow"`` (default: in a copy of the day with its own
             actions, computed once per day) or ``"live"`` (on the corrected state, every step);
             :data:`evsafe.envs.residual.BASE_MODES`.
+        residual_scale: how far a correction of 1 moves a charger's power from the base's towards
+            the end of its deadline-feasible interval, in ``(0, 1]``
+            (:class:`evsafe.envs.ResidualAction`'s ``scale``; docs/tuning.md).
         base_cache_dir: where the shadow base's actions of each day are kept as files
             (:class:`evsafe.envs.BaseActionCache`), so the runs of a sweep share them; ``None``
             (default): in memory, for the run only.
@@ -293,6 +296,7 @@ class TrainConfig:
     vec_env: str = "auto"
     base: str = "none"
     base_mode: str = "shadow"
+    residual_scale: float = 0.25
     base_cache_dir: str | None = None
 
 
@@ -383,6 +387,9 @@ class ExperimentConfig:
 
         if self.train.base_mode not in BASE_MODES:
             raise ValueError(f"train.base_mode must be one of {BASE_MODES}, got {self.train.base_mode!r}")
+        scale = self.train.residual_scale
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale <= 1.0:
+            raise ValueError(f"train.residual_scale must be a number in (0, 1], got {scale!r}")
         if self.train.base != "none":
             if self.train.vec_env == "batched":
                 raise ValueError("train.vec_env: 'batched' does not step a residual learner (train.base "

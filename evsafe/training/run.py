@@ -124,6 +124,33 @@ def base_action_cache(config: ExperimentConfig):
     return BaseActionCache(config.train.base_cache_dir)
 
 
+def fill_base_cache(config: ExperimentConfig, shard: int = 0, n_shards: int = 1) -> int:
+    """Play the shadow base of ``config`` (``train.base``, cached in ``train.base_cache_dir``) on every
+    day a run of it reads: the train and validation days of its carved scenario set and the test
+    days of the full set. With ``n_shards > 1`` only every ``n_shards``-th day from ``shard`` on, so
+    that several processes can fill one cache folder. Returns the days played or found."""
+    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+
+    if config.train.base == "none" or config.train.base_mode != "shadow":
+        raise ValueError("fill_base_cache: needs train.base set and train.base_mode 'shadow'")
+    cache = base_action_cache(config)
+    carved = build_scenarios(config)
+    sets = [(carved, "train"), (carved, "test")]
+    if config.data.validation_days > 0:
+        sets.append((build_scenarios(config, carve=False), "test"))
+    jobs = [(sc, split, day) for sc, split in sets for day in range(len(sc.days(split)))]
+    envs: dict[int, Any] = {}
+    done = 0
+    for k, (sc, split, day) in enumerate(jobs):
+        if k % n_shards != shard:
+            continue
+        if id(sc) not in envs:
+            envs[id(sc)] = wrap_residual(EVChargingGridEnv(config=system_env_config(config), scenarios=sc), config, cache)
+        envs[id(sc)].reset(options={"split": split, "day": day})
+        done += 1
+    return done
+
+
 def uncontrolled_daily_cost(config: ExperimentConfig, scenarios) -> float:
     """Mean daily safety cost ``sum_t c_t`` (eq. 16) of uncontrolled charging on the train days of
     ``scenarios``, at ``config``'s beta and training voltage model (cost units per day)."""
