@@ -104,9 +104,12 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     assert main(["reproduce", "--quick", "--config", str(tiny_config), "--episodes", "1", "--seeds", "1",
                  "--out", str(out)]) == 0
     table = pd.read_csv(out / "table1.csv")
-    assert list(table["policy"]) == ["sacl", "sacl+filter", "sac", "sac+filter", "ddpg", "ddpg+filter", "uncontrolled",
-                                     "uncontrolled+filter", "rule_based", "rule_based+filter", "mpc", "oracle",
-                                     "oracle_unconstrained", "sacl+filter (filtered training)",
+    assert list(table["policy"]) == ["sacl", "sacl+filter", "sac", "sac+filter", "ddpg", "ddpg+filter",
+                                     "sacl (residual on mpc)", "sacl (residual on mpc)+filter",
+                                     "sac (residual on mpc)", "sac (residual on mpc)+filter",
+                                     "ddpg (residual on mpc)", "ddpg (residual on mpc)+filter", "uncontrolled",
+                                     "uncontrolled+filter", "rule_based", "rule_based+filter", "mpc", "mpc+filter",
+                                     "oracle", "oracle_unconstrained", "sacl+filter (filtered training)",
                                      "sac+filter (filtered training)"]
     by_policy = table.set_index("policy")
     for name in ("sacl", "uncontrolled", "rule_based"):  # the safety filter never adds violations here
@@ -127,6 +130,8 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     assert "| sacl |" in (out / "table1.md").read_text() and "VVN (LinDistFlow)" in (out / "table1.md").read_text()
     runs = pd.read_csv(out / "runs.csv")
     assert sorted(runs["beta"].unique()) == [0.0, 0.5, 1.0] and (runs["status"] == "ok").all()
+    assert sorted(runs.loc[runs["base"] == "mpc", "algo"]) == ["ddpg", "sac", "sacl"]  # the residual learners
+    assert any((out / "base_cache").glob("*.npy"))  # their shadow MPC's days, shared by the runs
     assert sorted(runs.loc[runs["safety_filter"], "algo"]) == ["sac", "sacl"]  # trained behind the filter
     sacl = runs[runs["algo"] == "sacl"]
     assert (sacl["cost_limit"] > 0).all() and (sacl["final_lambda"] >= 0).all()

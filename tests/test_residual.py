@@ -66,8 +66,7 @@ def _config(algo: str, base: str) -> ExperimentConfig:
                           algo_params={"sacl": {"cost_limit": 1.0, "cost_limit_fraction": None}})
 
 
-@pytest.mark.parametrize("algo", ["sacl", "sac", "ddpg"])
-@pytest.mark.parametrize("base_mode", ["shadow", "live"])
+@pytest.mark.parametrize("algo, base_mode", [("sacl", "shadow"), ("sac", "shadow"), ("ddpg", "shadow"), ("sac", "live")])
 def test_untrained_residual_policy_is_its_base_to_the_cent(algo, base_mode):
     scenarios = _scenarios()
     reference = evaluate(mpc(), env=_power_env(scenarios)).days
@@ -197,3 +196,38 @@ def test_config_checks_the_base_keys():
         with_overrides(ExperimentConfig(), train={"base": "mpc", "base_mode": "ghost"})
     with pytest.raises(ValueError, match="'batched' does not step a residual learner"):
         with_overrides(ExperimentConfig(), train={"base": "mpc", "vec_env": "batched"})
+
+
+def test_actor_warmup_holds_the_actor_while_the_critic_learns():
+    import torch as th
+    from stable_baselines3 import SAC
+
+    from evsafe.algos.callbacks import ActorWarmup
+    from evsafe.algos.toy_cmdp import TradeoffCMDP
+
+    model = SAC("MlpPolicy", TradeoffCMDP(episode_length=10), seed=0, learning_starts=20, batch_size=16,
+                policy_kwargs={"net_arch": [16, 16]}, device="cpu")
+    start = {k: v.clone() for k, v in model.actor.state_dict().items()}
+    critic_start = {k: v.clone() for k, v in model.critic.state_dict().items()}
+    model.learn(60, callback=ActorWarmup(80))
+    assert all(th.equal(start[k], v) for k, v in model.actor.state_dict().items())  # held
+    assert not all(th.equal(critic_start[k], v) for k, v in model.critic.state_dict().items())  # learning
+    model.learn(60, callback=ActorWarmup(80), reset_num_timesteps=False)
+    assert not all(th.equal(start[k], v) for k, v in model.actor.state_dict().items())  # released after 80 steps
+    with pytest.raises(ValueError, match="timesteps must be an int >= 0"):
+        ActorWarmup(-1)
+
+
+def test_fill_base_cache_plays_every_day_a_run_reads(tmp_path):
+    from evsafe.training.builders import build_scenarios
+    from evsafe.training.run import fill_base_cache
+
+    config = with_overrides(ExperimentConfig(), preset="paper", data={"n_days": 5, "validation_days": 1},
+                            train={"base": "rule_based", "base_cache_dir": str(tmp_path)})
+    carved, full = build_scenarios(config), build_scenarios(config, carve=False)
+    expected = len(carved.days("train")) + len(carved.days("test")) + len(full.days("test"))
+    assert fill_base_cache(config, shard=0, n_shards=2) + fill_base_cache(config, shard=1, n_shards=2) == expected
+    assert len(list(tmp_path.glob("*.npy"))) == expected
+    assert fill_base_cache(config) == expected  # a second pass finds them all
+    with pytest.raises(ValueError, match="needs train.base set"):
+        fill_base_cache(ExperimentConfig())

@@ -49,7 +49,7 @@ def _square(x: int) -> dict:
 def test_failed_run_is_retried_once_then_reported(tmp_path):
     config = _config(tmp_path, sacl={"cost_limit": -1.0, "cost_limit_fraction": None})  # SACLagrangian refuses a negative limit
     out = tmp_path / "res"
-    reproduce(ReproduceOptions(seeds=1, beta_sweep=False), out_dir=out, base_config=config)
+    reproduce(ReproduceOptions(seeds=1, beta_sweep=False, residual_base="none"), out_dir=out, base_config=config)
     runs = pd.read_csv(out / "runs.csv")
     failed = runs[runs["algo"] == "sacl"].iloc[0]
     assert failed["status"] == "failed" and "cost_limit" in failed["error"]
@@ -71,7 +71,7 @@ def test_ray_and_local_backends_write_identical_tables(tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
     config = _config(tmp_path)
     local, ray_out = tmp_path / "local", tmp_path / "ray"
-    options = dict(seeds=1, beta_sweep=False, filtered_training_seeds=0)
+    options = dict(seeds=1, beta_sweep=False, filtered_training_seeds=0, residual_base="none")
     reproduce(ReproduceOptions(**options), out_dir=local, base_config=config)
     reproduce(ReproduceOptions(**options, backend="ray", workers=2), out_dir=ray_out, base_config=config)
     assert (local / "table1.csv").read_bytes() == (ray_out / "table1.csv").read_bytes()

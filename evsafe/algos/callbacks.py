@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from evsafe.algos.buffers import DEFAULT_COST_KEY, read_costs
 
@@ -65,3 +65,49 @@ class CostEvalCallback(EvalCallback):
                     **({"successes": self.evaluations_successes} if self.evaluations_successes else {}),
                 )
         return continue_training
+
+
+class ActorWarmup(BaseCallback):
+    """Hold the actor at its initial weights for the first ``timesteps`` env steps of training, so
+    the critics (reward and cost) learn the value of the policy the run starts from before the
+    actor follows their gradient (a residual learner's critic burn-in: a zero-initialised actor is
+    its base, and an actor that follows an untrained critic leaves it at once).
+
+    Implementation: the actor's parameters (and the target actor's, where there is one) are saved
+    at the start of training and restored at the start of every rollout (and at the end of
+    training) until ``timesteps``; the actor's optimiser state is reset with them. The critics and SACL's multiplier train as usual.
+    """
+
+    def __init__(self, timesteps: int, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 0:
+            raise ValueError(f"ActorWarmup: timesteps must be an int >= 0, got {timesteps!r}")
+        self.timesteps = timesteps
+        self._saved: dict | None = None
+
+    def _on_training_start(self) -> None:
+        import copy
+
+        if self.model.num_timesteps < self.timesteps:
+            actor = self.model.actor
+            self._saved = {"actor": copy.deepcopy(actor.state_dict()),
+                           "optimizer": copy.deepcopy(actor.optimizer.state_dict())}
+            target = getattr(self.model, "actor_target", None)
+            if target is not None:
+                self._saved["target"] = copy.deepcopy(target.state_dict())
+
+    def _on_training_end(self) -> None:
+        self._on_rollout_start()  # the last gradient step of a run that ends inside the warm-up
+
+    def _on_rollout_start(self) -> None:
+        if self._saved is None:
+            return
+        self.model.actor.load_state_dict(self._saved["actor"])
+        self.model.actor.optimizer.load_state_dict(self._saved["optimizer"])
+        if "target" in self._saved:
+            self.model.actor_target.load_state_dict(self._saved["target"])
+        if self.model.num_timesteps >= self.timesteps:
+            self._saved = None  # from here on the actor trains
+
+    def _on_step(self) -> bool:
+        return True

@@ -274,6 +274,9 @@ class TrainConfig:
         residual_scale: how far a correction of 1 moves a charger's power from the base's towards
             the end of its deadline-feasible interval, in ``(0, 1]``
             (:class:`evsafe.envs.ResidualAction`'s ``scale``; docs/tuning.md).
+        residual_actor_warmup_days: with ``train.base`` set, the actor is held at its start (the
+            base) for this many training days (over all copies) while the critics learn
+            (:class:`evsafe.algos.callbacks.ActorWarmup`); 0: none.
         base_cache_dir: where the shadow base's actions of each day are kept as files
             (:class:`evsafe.envs.BaseActionCache`), so the runs of a sweep share them; ``None``
             (default): in memory, for the run only.
@@ -297,6 +300,7 @@ class TrainConfig:
     base: str = "none"
     base_mode: str = "shadow"
     residual_scale: float = 0.25
+    residual_actor_warmup_days: int = 40
     base_cache_dir: str | None = None
 
 
@@ -390,6 +394,9 @@ class ExperimentConfig:
         scale = self.train.residual_scale
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale <= 1.0:
             raise ValueError(f"train.residual_scale must be a number in (0, 1], got {scale!r}")
+        warmup = self.train.residual_actor_warmup_days
+        if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+            raise ValueError(f"train.residual_actor_warmup_days must be an integer >= 0, got {warmup!r}")
         if self.train.base != "none":
             if self.train.vec_env == "batched":
                 raise ValueError("train.vec_env: 'batched' does not step a residual learner (train.base "

@@ -461,6 +461,10 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
             callbacks.append(LearningCurveCallback(eval_env(scenarios), range(n_eval(scenarios)),
                                                    run_dir / "validation_curve.csv", every, steps_per_day,
                                                    log_prefix="validation", **selection))
+    if config.train.base != "none" and config.train.residual_actor_warmup_days > 0:
+        from evsafe.algos.callbacks import ActorWarmup
+
+        callbacks.append(ActorWarmup(config.train.residual_actor_warmup_days * steps_per_day))
     if config.train.checkpoint_every_episodes > 0:
         callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day))
     return CallbackList(callbacks)
