@@ -56,6 +56,11 @@ train:
   features: station_summary
   features_hidden: 32
   vec_env: auto
+  base: none
+  base_mode: shadow
+  residual_scale: 0.3
+  residual_actor_warmup_days: 40
+  base_cache_dir: null
 algos:
   sacl:
     learning_rate: 0.0003

@@ -24,6 +24,7 @@ from evsafe.data.scenario_set import ScenarioSet
 from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 from evsafe.evaluation import evaluate
 from evsafe.grid import StationSpec
+from tests.helpers import hand_sessions
 
 N, DT = 24, 1.0
 HOURS = np.arange(N)
@@ -35,19 +36,11 @@ ROWS = [(0, 0, 0, 10, 10.0, 50.0), (0, 1, 2, 14, 12.0, 54.0), (0, 2, 5, 18, 15.0
         (1, 0, 0, 12, 10.0, 52.0), (1, 1, 6, 24, 14.0, 50.0), (1, 2, 3, 20, 18.0, 44.0), (0, 0, 12, 24, 20.0, 54.0)]
 
 
-def _sessions(rows) -> EVSessions:
-    st, ch, a, d, e0, e1 = (list(c) for c in zip(*rows, strict=True))
-    n = len(rows)
-    return EVSessions(station=st, charger=ch, arrival_step=a, departure_step=d, e_arrival_kwh=e0, e_target_kwh=e1,
-                      capacity_kwh=[60.0] * n, e_min_kwh=[6.0] * n, e_max_kwh=[57.0] * n,
-                      eta_ch=[0.95] * n, eta_dis=[0.95] * n)
-
-
 def _day(name: str, buy, sell, load: float, pv_scale: float = 1.0, flat_load: bool = False) -> Scenario:
     buy, sell = np.asarray(buy, float), np.asarray(sell, float)
     mult = np.full(N, load) if flat_load else load * (0.6 + 0.4 * np.sin(np.clip(HOURS - 6, 0, None) / 18.0 * np.pi))
     return Scenario(name, DT, buy, sell, 0.5 * (buy + sell), pv_scale * np.outer(SUN, [40.0, 30.0]), mult,
-                    _sessions(ROWS), EVSessions.empty())
+                    hand_sessions(ROWS, e_max_kwh=57.0), EVSessions.empty())
 
 
 DAYS = {

@@ -18,6 +18,7 @@ from evsafe.evaluation import evaluate
 from evsafe.grid import StationSpec
 from evsafe.training.config import ExperimentConfig, with_overrides
 from evsafe.training.run import build_model
+from tests.helpers import hand_sessions
 
 N, DT = 24, 1.0
 STATIONS = (StationSpec(bus=17, n_chargers=3, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),
@@ -29,18 +30,10 @@ POWER_ENV = dict(action_mode="power", action_granularity="charger", trading="age
                  voltage_model="ac")
 
 
-def _sessions(rows) -> EVSessions:
-    st, ch, a, d, e0, e1 = (list(c) for c in zip(*rows, strict=True))
-    n = len(rows)
-    return EVSessions(station=st, charger=ch, arrival_step=a, departure_step=d, e_arrival_kwh=e0, e_target_kwh=e1,
-                      capacity_kwh=[60.0] * n, e_min_kwh=[6.0] * n, e_max_kwh=[54.0] * n,
-                      eta_ch=[0.95] * n, eta_dis=[0.95] * n)
-
-
 def _day(name: str, rows, sell_level: float = 0.05, load: float = 0.5) -> Scenario:
     sell = np.full(N, sell_level) + 0.03 * np.cos(HOURS / N * 2 * np.pi)
     mult = load * (0.6 + 0.4 * np.sin(np.clip(HOURS - 6, 0, None) / 18.0 * np.pi))
-    return Scenario(name, DT, BUY, sell, 0.5 * (BUY + sell), np.outer(SUN, [13.0, 10.0]), mult, _sessions(rows),
+    return Scenario(name, DT, BUY, sell, 0.5 * (BUY + sell), np.outer(SUN, [13.0, 10.0]), mult, hand_sessions(rows),
                     EVSessions.empty())
 
 

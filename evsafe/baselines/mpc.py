@@ -15,8 +15,10 @@ At step ``t`` :class:`MPCPolicy` builds a *receding day* (:func:`receding_scenar
   (``env.energy_kwh``) as arrival energy and its declared departure step and target energy;
   EVs that arrive after ``t`` are not known and not in it.
 
-It solves that day with :func:`~evsafe.baselines.oracle_lp.solve_oracle_day` (eq. 13 subject to
-eqs. 1-5, 7-8, 10; the oracle's LP, binaries and slack included), applies only the first step's
+It solves that day's LP (eq. 13 subject to eqs. 1-5, 7-8, 10; the oracle's LP, binaries and slack
+included: by default in one HiGHS model per day edited between solves,
+:class:`~evsafe.baselines.receding_lp.RecedingDayLP`, else with
+:func:`~evsafe.baselines.oracle_lp.solve_oracle_day`), applies only the first step's
 charger powers (the paper's power actions, as the oracle) and trading action (``+1`` where
 buy >= sell at step ``t``, else ``-1``), and plans again at the next step.
 

@@ -4,7 +4,8 @@ Minimises eq. (13) — energy cost, battery degradation (eq. 6) and the unmet-de
 (eq. 12) — subject to eqs. (1)-(5) (charger limits, battery dynamics and energy bounds,
 only connected EVs draw power) and, optionally, the voltage limits (eq. 10) on the
 LinDistFlow voltages (eqs. 7-8 and 11), knowing the whole day in advance (prices, PV, base
-load, every EV's arrival, departure and demand). Solved with cvxpy and HiGHS.
+load, every EV's arrival, departure and demand). Solved with HiGHS: the LP's sparse matrix built
+directly (``backend="highs"``, the default) or stated in cvxpy (``backend="cvxpy"``, the reference).
 
 Formulation (``k`` runs over the connected (step, charger) pairs; powers kW, energies kWh):
 
@@ -42,7 +43,7 @@ pair does both), so the returned schedule never charges and discharges one EV at
 burning to another EV of the same step each round), every connected charger of each step where
 it happened gets a binary, for up to ``max_rounds`` more rounds.
 
-Solves print nothing: cvxpy runs HiGHS with ``verbose=False`` and ``output_flag=False``, and
+Solves print nothing: HiGHS runs with ``output_flag=False`` (under cvxpy also ``verbose=False``), and
 the banner HiGHS's C++ code writes to the process's stdout when a process builds its first
 ``highspy.Highs`` ("Running HiGHS ... Copyright ...", before any option can turn it off) is
 sent to the null device (see :func:`_native_stdout_silenced`).

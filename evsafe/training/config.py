@@ -299,7 +299,7 @@ class TrainConfig:
     vec_env: str = "auto"
     base: str = "none"
     base_mode: str = "shadow"
-    residual_scale: float = 0.25
+    residual_scale: float = 0.3
     residual_actor_warmup_days: int = 40
     base_cache_dir: str | None = None
 
