@@ -2,8 +2,8 @@
 
 :func:`~evsafe.baselines.oracle_lp.solve_oracle_day` builds the receding day's LP afresh at every
 step. :class:`RecedingDayLP` states the same problem once per day over the day's absolute steps
-and changes it in place before each solve, so HiGHS re-solves from the previous basis (a few
-dozen simplex iterations instead of thousands):
+and changes it in place before each solve, so HiGHS re-solves from the previous basis (tens to
+hundreds of simplex iterations where a fresh model of the receding day needs thousands):
 
 * an EV enters the model when it arrives (its pairs for the steps until its departure: eqs. 1-2 as
   bounds, the energy state of eq. 4 with eq. 5's bounds, the degradation epigraph of eq. 6 and the

@@ -15,8 +15,8 @@ charger ``i`` of station ``s`` from the base's power ``b_i`` towards the ends of
 * ``hi_i``: full power up to ``E^max`` (the upper end of eqs. 1, 2, 5): charging above the
   target, energy that can be given back later;
 * ``p_i = b_i + c_s (hi_i - b_i)`` for ``c_s >= 0`` and ``p_i = b_i + c_s (b_i - lo_i)`` for
-  ``c_s < 0``, where ``b_i`` is the base's power projected onto ``[lo_i, hi_i]`` and ``c_s`` is the
-  agent's entry times ``scale`` (``0 < scale <= 1``).
+  ``c_s < 0``, where ``b_i`` is the base's power projected onto the deadline-feasible powers
+  ``[p_v2g_i, hi_i]`` (see below) and ``c_s`` is the agent's entry times ``scale`` (``0 < scale <= 1``).
 
 So no correction can leave reachable demand unmet: every power is inside the interval that
 keeps the target reachable, whatever the base does (a base power outside ``[p_v2g, hi_i]``, the
