@@ -71,9 +71,11 @@ FILTER_SUFFIX = "+filter"
 
 #: ``--quick``: what changes from the built-in full configuration (experiments/table1.yaml)
 #: so the sweep finishes in minutes on a laptop (same method, smaller budget):
-#: 20 training days per run, a 2-day random warm-up, a held-out evaluation every 5 days (Fig. 5), one seed.
+#: 20 training days per run, a 2-day random warm-up, a held-out evaluation every 5 days (Fig. 5), one seed;
+#: a residual learner's actor is held for the first 4 days (a fifth of the run, as 40 of the full 200).
 QUICK_OVERRIDES: dict[str, Any] = {
-    "train": {"episodes": 20, "eval_every_episodes": 5, "checkpoint_every_episodes": 10},
+    "train": {"episodes": 20, "eval_every_episodes": 5, "checkpoint_every_episodes": 10,
+              "residual_actor_warmup_days": 4},
     "algos": {algo: {"learning_starts": 192} for algo in ALGOS},
 }
 QUICK_SEEDS = 1
