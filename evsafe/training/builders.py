@@ -58,11 +58,15 @@ def system_env_config(config: ExperimentConfig, **overrides: Any):
 
 def wrap_residual(env: Any, config: ExperimentConfig, cache: Any = None):
     """``env`` behind :class:`~evsafe.envs.ResidualAction` on the base ``train.base`` (``train.base_mode``;
-    ``cache``: a shared :class:`~evsafe.envs.BaseActionCache`), or ``env`` itself without a base."""
+    ``cache``: a shared :class:`~evsafe.envs.BaseActionCache`, default a new one on
+    ``train.base_cache_dir``), or ``env`` itself without a base."""
     if config.train.base == "none":
         return env
     from evsafe.baselines import reference_policy
-    from evsafe.envs.residual import ResidualAction
+    from evsafe.envs.residual import BaseActionCache, ResidualAction
+
+    if cache is None:
+        cache = BaseActionCache(config.train.base_cache_dir)
 
     return ResidualAction(env, reference_policy(config.train.base), base_mode=config.train.base_mode, cache=cache,
                           scale=config.train.residual_scale)
