@@ -224,3 +224,19 @@ def test_fill_base_cache_plays_every_day_a_run_reads(tmp_path):
     assert fill_base_cache(config) == expected  # a second pass finds them all
     with pytest.raises(ValueError, match="needs train.base set"):
         fill_base_cache(ExperimentConfig())
+
+
+def test_store_coordinate_inverts_the_store_mapping():
+    from evsafe.envs import physics
+
+    rng = np.random.default_rng(3)
+    v2g, must = -rng.uniform(0, 11, 200), rng.uniform(0, 5, 200)
+    fast = must + rng.uniform(0, 6, 200)
+    full = fast + rng.uniform(0, 11, 200)
+    a = rng.uniform(-1, 1, 200)
+    p = physics.store_power_kw(a, v2g, must, fast, full)
+    np.testing.assert_allclose(physics.store_coordinate(p, v2g, must, fast, full), a, atol=1e-12)
+    # the anchors themselves, and a power beyond the ends maps to the nearer end
+    np.testing.assert_array_equal(physics.store_coordinate(np.stack([v2g, must, fast, full]), v2g, must, fast, full),
+                                  np.repeat([[-1.0], [-0.5], [0.0], [1.0]], 200, axis=1))
+    assert physics.store_coordinate(np.array([99.0]), v2g[:1], must[:1], fast[:1], full[:1])[0] == 1.0

@@ -74,6 +74,7 @@ from evsafe.baselines.oracle_lp import (
 from evsafe.baselines.receding_lp import RecedingDayLP
 from evsafe.baselines.requirements import require_power_actions
 from evsafe.data.scenario import EVSessions, Scenario
+from evsafe.envs import physics
 
 #: Default extra limit margin of the MPC's AC-corrected limits, p.u. (see docs/baselines.md).
 MPC_MARGIN_PU = 0.0
@@ -375,7 +376,7 @@ class MPCPolicy:
     def _expect(self, env: Any, t: int, p_kw: np.ndarray) -> None:
         """Record each charger's energy after step ``t`` if ``p_kw`` is applied (eq. 4), kWh."""
         sch = env.schedule
-        delta = np.where(p_kw >= 0, p_kw * sch.eta_ch[t], p_kw / sch.eta_dis[t]) * env.scenario.dt_h
+        delta = physics.battery_energy_change_kwh(p_kw, sch.eta_ch[t], sch.eta_dis[t], env.scenario.dt_h)
         self._expected_kwh = np.asarray(env.energy_kwh, dtype=float) + delta * sch.connected[t]
 
     def _forecast(self, env: Any, t: int, n: int) -> Forecast:

@@ -22,6 +22,7 @@ from evsafe.baselines.oracle_lp import (
     with_ac_report,
 )
 from evsafe.baselines.requirements import require_power_actions
+from evsafe.envs import physics
 
 #: Voltage models the oracle (and the MPC) can plan its limits on.
 PLANNING_VOLTAGE_MODELS: tuple[str, ...] = ("ac", "lindistflow")
@@ -55,8 +56,7 @@ def power_actions(p_kw: np.ndarray, trade: np.ndarray, env: Any) -> np.ndarray:
     """
     p = np.atleast_2d(p_kw)
     charge_kw, discharge_kw = env.layout.charge_kw, env.layout.discharge_kw
-    a_ch = np.where(p >= 0, p / np.where(charge_kw > 0, charge_kw, 1.0),
-                    p / np.where(discharge_kw > 0, discharge_kw, 1.0))
+    a_ch = physics.power_to_action(p, charge_kw, discharge_kw)
     a_tr = np.where(np.atleast_1d(trade), 1.0, -1.0)[:, None] * np.ones((1, env.n_stations))
     return np.clip(np.hstack([a_ch, a_tr]), -1.0, 1.0)
 

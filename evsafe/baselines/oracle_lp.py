@@ -556,7 +556,6 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
         v_max = v_base + n_hi @ s_pos.T + n_lo @ s_neg.T
         lo = pb.v_lower_pu + pb.limit_margin_pu
         hi = pb.v_upper_pu - pb.limit_margin_pu
-        n_bus = s_st.shape[0]
         for side, keep in ((1.0, v_min < lo + 1e-9), (-1.0, v_max > hi - 1e-9)):
             tk, bk = np.nonzero(keep)
             nk = tk.size
@@ -571,7 +570,6 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
             rows.coef((r + kk)[:, None], c_net + tk[:, None] * n_st + st_ar[None, :], s_st[bk])
             rows.coef(r + kk, c_sl + kk, side)
             slack_cols.append((c_sl, nk))
-        del n_bus
 
     a = sp.csc_matrix((np.concatenate(rows.v), (np.concatenate(rows.r), np.concatenate(rows.c))),
                       shape=(rows.n, cols.n))

@@ -32,6 +32,14 @@ def action_to_power_kw(action: np.ndarray, charge_kw: np.ndarray, discharge_kw: 
     return action * np.where(action >= 0.0, charge_kw, discharge_kw)
 
 
+def power_to_action(p_kw: np.ndarray, charge_kw: np.ndarray, discharge_kw: np.ndarray) -> np.ndarray:
+    """The charger actions that :func:`action_to_power_kw` maps to ``p_kw``: ``p / P^ch`` when
+    charging, ``p / P^disch`` when discharging (a charger with a zero rating gets ``p``), any shape
+    that broadcasts against the ratings (kW / kW)."""
+    return np.where(p_kw >= 0, p_kw / np.where(charge_kw > 0, charge_kw, 1.0),
+                    p_kw / np.where(discharge_kw > 0, discharge_kw, 1.0))
+
+
 def feasible_power_bounds_kw(
     e_kwh: np.ndarray,
     e_min_kwh: np.ndarray,
@@ -299,7 +307,28 @@ def deadline_store_power_kw(
                                             eta_ch, eta_dis, dt_h)
     # deadline's a = +1 and a = -1 powers as deadline_power_kw computes them (the same floats)
     p_fast, p_v2g = p_must + (fast - p_must), p_must - (p_must - v2g)
-    p = np.where(action >= 0.0, p_fast + action * (upper_kw - p_fast),
-                 np.where(action >= -0.5, p_fast + (-2.0 * action) * (p_must - p_fast),
-                          p_must + (-2.0 * action - 1.0) * (p_v2g - p_must)))
-    return p, p_must
+    return store_power_kw(action, p_v2g, p_must, p_fast, upper_kw), p_must
+
+
+def store_power_kw(action: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_fast: np.ndarray,
+                   p_full: np.ndarray) -> np.ndarray:
+    """The power at ``action`` among four anchors, kW: ``-1`` at ``p_v2g`` (most V2G that keeps the
+    target reachable), ``-0.5`` at ``p_must``, ``0`` at ``p_fast`` (fastest to the target), ``+1`` at
+    ``p_full`` (full power up to ``E^max``), linear between them (``action`` clipped to [-1, 1]):
+    the ``deadline_store`` mapping of :func:`deadline_store_power_kw` given its anchors."""
+    a = np.clip(action, -1.0, 1.0)
+    return np.where(a >= 0.0, p_fast + a * (p_full - p_fast),
+                    np.where(a >= -0.5, p_fast + (-2.0 * a) * (p_must - p_fast),
+                             p_must + (-2.0 * a - 1.0) * (p_v2g - p_must)))
+
+
+def store_coordinate(p_kw: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_fast: np.ndarray,
+                     p_full: np.ndarray) -> np.ndarray:
+    """Where each power lies among its charger's anchors, in ``[-1, 1]``: :func:`store_power_kw`
+    inverted (a power outside ``[p_v2g, p_full]`` maps to the nearer end, an empty piece to its
+    anchor)."""
+    p = np.minimum(np.maximum(p_kw, p_v2g), p_full)
+    up = np.divide(p - p_fast, p_full - p_fast, out=np.zeros_like(p), where=p_full > p_fast)
+    mid = -0.5 * np.divide(p_fast - p, p_fast - p_must, out=np.zeros_like(p), where=p_fast > p_must)
+    low = -0.5 - 0.5 * np.divide(p_must - p, p_must - p_v2g, out=np.zeros_like(p), where=p_must > p_v2g)
+    return np.where(p >= p_fast, up, np.where(p >= p_must, mid, low))

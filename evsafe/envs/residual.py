@@ -34,7 +34,7 @@ Where the base acts (``base_mode``):
   once per day and kept in a :class:`BaseActionCache` that several wrappers may share. While the
   wrapped env's EVs hold exactly the shadow's energies, the base action is the shadow's action,
   bit for bit; once a correction moved them, each charger keeps the shadow's *place* in its
-  deadline interval (:func:`anchor_coordinate`: e.g. "fastest to the target", "half way between
+  deadline interval (:func:`evsafe.envs.physics.store_coordinate`: e.g. "fastest to the target", "half way between
   the least power that still reaches it and that"), applied to its real energy, so an EV the agent
   charged earlier is not charged above its target by a base that does not know it.
 * ``"live"``: the base acts on the wrapped env itself, from the state the corrections left (an
@@ -182,7 +182,7 @@ class ResidualAction(gym.Wrapper):
 
     def _shadow_actions(self, scenarios: Any, split: str, day: int) -> np.ndarray:
         """The base's day in the shadow env (cached): per step its action, each charger's place
-        in its deadline interval (:func:`anchor_coordinate`) and each charger's energy before the
+        in its deadline interval (:func:`evsafe.envs.physics.store_coordinate`) and each charger's energy before the
         step, side by side, ``(n_steps, n_actions + 2 n_chargers)``."""
         scenario = scenarios.days(split)[day]
         h = hashlib.sha1(f"shadow-v2|{self.base_tag}|{self.env.unwrapped.config!r}|{split}|{int(day)}".encode())
@@ -202,7 +202,7 @@ class ResidualAction(gym.Wrapper):
         while not done:
             action = np.asarray(self.base.act(obs), dtype=np.float64)
             request = inner.charger_request(action)
-            coordinate = anchor_coordinate(request.p_kw, *self._anchors(inner, request))
+            coordinate = physics.store_coordinate(request.p_kw, *self._anchors(inner, request))
             rows.append(np.concatenate([action, coordinate, inner.energy_kwh]))
             obs, _, terminated, truncated, _ = shadow.step(action)
             done = terminated or truncated
@@ -241,9 +241,9 @@ class ResidualAction(gym.Wrapper):
             return action
         # the state left the shadow's: the same place in each charger's deadline interval
         anchors = self._anchors(inner, inner.charger_request(action))
-        p_kw = anchor_power_kw(coordinate, *anchors)
+        p_kw = physics.store_power_kw(coordinate, *anchors)
         out = action.copy()
-        out[:n_ch] = _power_action(p_kw, inner.layout)
+        out[:n_ch] = physics.power_to_action(p_kw, inner.layout.charge_kw, inner.layout.discharge_kw)
         return out
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
@@ -283,16 +283,13 @@ class ResidualAction(gym.Wrapper):
         c = self.scale * np.clip(c, -1.0, 1.0)
         base_action = self._base_action
         request = inner.charger_request(base_action)  # the base's powers, projected as the env would
-        sch, t, dt = inner.schedule, inner.t, inner.dt_h
-        p_v2g, p_must, _ = physics.deadline_anchors_kw(
-            inner.energy_kwh, sch.e_target_kwh[t], np.maximum(sch.departure_step[t] - t, 1), request.lower_kw,
-            request.upper_kw, inner.layout.charge_kw, sch.eta_ch[t], sch.eta_dis[t], dt)
+        p_v2g, p_must, _, _ = self._anchors(inner, request)
         base_kw = np.minimum(np.maximum(request.p_kw, p_v2g), request.upper_kw)  # deadline-feasible
         projected_kw = float(np.abs(base_kw - request.p_kw).sum())
         lo, hi = np.minimum(p_must, base_kw), request.upper_kw  # no V2G beyond the base's own
         c_ch = c[inner.layout.station]
         p_kw = np.where(c_ch >= 0.0, base_kw + c_ch * (hi - base_kw), base_kw + c_ch * (base_kw - lo))
-        a_ch = _power_action(p_kw, inner.layout)
+        a_ch = physics.power_to_action(p_kw, inner.layout.charge_kw, inner.layout.discharge_kw)
         n_ch = inner.n_chargers
         keep = (c_ch == 0.0) & (base_kw == request.p_kw)  # the base's own entry, bit for bit
         action = base_action.copy()
@@ -314,36 +311,6 @@ class ResidualAction(gym.Wrapper):
         super().close()
 
 
-def anchor_coordinate(p_kw: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_fast: np.ndarray,
-                      p_full: np.ndarray) -> np.ndarray:
-    """Where each power lies among its charger's deadline anchors, in ``[-1, 1]``: ``-1`` at
-    ``p_v2g`` (most V2G that keeps the target reachable), ``-0.5`` at ``p_must``, ``0`` at ``p_fast``
-    (fastest to the target), ``+1`` at ``p_full`` (full power up to ``E^max``), linear between them
-    (the ``deadline_store`` mapping, :func:`evsafe.envs.physics.deadline_store_power_kw`, inverted;
-    a power outside ``[p_v2g, p_full]`` maps to the nearer end, an empty piece to its anchor)."""
-    p = np.minimum(np.maximum(p_kw, p_v2g), p_full)
-    up = np.divide(p - p_fast, p_full - p_fast, out=np.zeros_like(p), where=p_full > p_fast)
-    mid = -0.5 * np.divide(p_fast - p, p_fast - p_must, out=np.zeros_like(p), where=p_fast > p_must)
-    low = -0.5 - 0.5 * np.divide(p_must - p, p_must - p_v2g, out=np.zeros_like(p), where=p_must > p_v2g)
-    return np.where(p >= p_fast, up, np.where(p >= p_must, mid, low))
-
-
-def anchor_power_kw(coordinate: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_fast: np.ndarray,
-                    p_full: np.ndarray) -> np.ndarray:
-    """The power at ``coordinate`` among the anchors (:func:`anchor_coordinate`'s inverse), kW."""
-    a = np.clip(coordinate, -1.0, 1.0)
-    return np.where(a >= 0.0, p_fast + a * (p_full - p_fast),
-                    np.where(a >= -0.5, p_fast + (-2.0 * a) * (p_must - p_fast),
-                             p_must + (-2.0 * a - 1.0) * (p_v2g - p_must)))
-
-
-def _power_action(p_kw: np.ndarray, layout: Any) -> np.ndarray:
-    """Charger powers as the paper's power actions: ``p / P^ch`` charging, ``p / P^disch`` discharging."""
-    charge_kw, discharge_kw = layout.charge_kw, layout.discharge_kw
-    return np.where(p_kw >= 0, p_kw / np.where(charge_kw > 0, charge_kw, 1.0),
-                    p_kw / np.where(discharge_kw > 0, discharge_kw, 1.0))
-
-
 def _describe(base: Any) -> str:
     """A base's class name and its plain attributes (numbers, strings, booleans), sorted."""
     plain = {k: v for k, v in sorted(vars(base).items()) if isinstance(v, (bool, int, float, str, type(None)))}
@@ -361,4 +328,4 @@ def _scenario_digest(scenario: Any) -> str:
     return h.hexdigest()
 
 
-__all__ = ["BASE_MODES", "BaseActionCache", "BasePolicy", "ResidualAction", "anchor_coordinate", "anchor_power_kw"]
+__all__ = ["BASE_MODES", "BaseActionCache", "BasePolicy", "ResidualAction"]
