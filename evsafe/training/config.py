@@ -36,6 +36,7 @@ import yaml
 
 from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES
 from evsafe.safety.filter import SafetyFilterConfig
+from evsafe.training.hyperparameters import check_hyperparameters
 
 
 #: Shared off-policy settings (the paper gives no hyperparameters; these are SB3's SAC defaults
@@ -528,7 +529,8 @@ def algo_class(algo: str):
 
 
 def validate_algo_params(algo: str, params: Mapping[str, Any], where: str) -> None:
-    """Reject hyperparameter keys that the algorithm's constructor does not take."""
+    """Reject hyperparameter keys that the algorithm's constructor does not take, and values of the
+    wrong type or range (:mod:`evsafe.training.hyperparameters`), naming ``<where>.<key>``."""
     if algo not in ALGOS:
         raise ValueError(f"{where}: unknown algorithm {algo!r}; choose one of {', '.join(ALGOS)}")
     if not isinstance(params, Mapping):
@@ -538,6 +540,7 @@ def validate_algo_params(algo: str, params: Mapping[str, Any], where: str) -> No
     for key in params:
         if key not in accepted:
             raise ValueError(f"{where}.{key}: unknown hyperparameter for {algo} (accepted: {', '.join(sorted(accepted))})")
+    check_hyperparameters(params, where)
 
 
 def _typed(cls, data: Any, where: str):
