@@ -331,6 +331,7 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     """
     from evsafe.training.builders import (
         build_scenarios,
+        check_model_spaces,
         load_model,
         system_env_config,
         wrap_residual,
@@ -351,6 +352,7 @@ def evaluate_run(run: str | Path, voltage_model: str | None = JUDGE_VOLTAGE_MODE
     scenarios = build_scenarios(config, carve=days == "validation")
     flt = run_filter_config(config, safety_filter)
     env = wrap_residual(make_eval_env(scenarios, voltage_model, config=system_env_config(config)), config)
+    check_model_spaces(model, env, path)
     result = evaluate(model, env=env, record_steps=record_steps, progress=progress, safety_filter=flt)
     suffix = "_filter" if flt is not None else ""
     default_out = run_dir / "evaluation" / ("validation" if days == "validation" else "") / f"{result.voltage_model}{suffix}"

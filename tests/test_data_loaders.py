@@ -127,6 +127,10 @@ def test_acn_missing_field_and_bad_date(tmp_path):
         load_acn_sessions(p)
     with pytest.raises(ValueError, match="does not exist"):
         load_acn_sessions(tmp_path / "absent.json")
+    req = [{"kWhRequested": -4.0, "userID": 1}]
+    p = _write_json(tmp_path, {"_items": [_acn_item(), _acn_item(sessionID="neg", userInputs=req)]}, name="neg.json")
+    with pytest.raises(ValueError, match=r"neg\.json: _items\[1\] \(sessionID 'neg'\) userInputs\[-1\]\.kWhRequested must be >= 0 kWh"):
+        load_acn_sessions(p)
 
 
 # ----------------------------------------------------------------------------- AEMO fixtures

@@ -107,7 +107,8 @@ def load_acn_sessions(path: str | Path) -> pd.DataFrame:
         done_t = None if done is None else _parse_gmt(done, path, i, "doneChargingTime")
         delivered = _number(item["kWhDelivered"], path, i, "kWhDelivered")
         if delivered < 0:
-            raise ValueError(f"{path}: _items[{i}].kWhDelivered must be >= 0 kWh, got {delivered}")
+            raise ValueError(f"{path}: _items[{i}] (sessionID {item['sessionID']!r}) kWhDelivered must be >= 0 kWh, "
+                             f"got {delivered}")
         requested = math.nan
         inputs = item.get("userInputs")
         if inputs is not None:
@@ -118,6 +119,9 @@ def load_acn_sessions(path: str | Path) -> pd.DataFrame:
                 if not isinstance(last, dict) or "kWhRequested" not in last:
                     raise ValueError(f"{path}: _items[{i}].userInputs[-1] lacks field 'kWhRequested'")
                 requested = _number(last["kWhRequested"], path, i, "userInputs[-1].kWhRequested")
+                if requested < 0:
+                    raise ValueError(f"{path}: _items[{i}] (sessionID {item['sessionID']!r}) userInputs[-1].kWhRequested "
+                                     f"must be >= 0 kWh, got {requested}")
         tz = item["timezone"]
         if not isinstance(tz, str):
             raise ValueError(f"{path}: _items[{i}].timezone must be an IANA name, got {tz!r}")

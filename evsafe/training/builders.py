@@ -4,7 +4,9 @@ sweep import these; only :mod:`evsafe.training.run` trains."""
 
 from __future__ import annotations
 
+import json
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,11 @@ def build_scenarios(config: ExperimentConfig, carve: bool = True):
             raise ValueError("data.n_days applies to the embedded default only, not to data files")
         scenarios = ScenarioSet.from_files(**files, **kwargs)
     if carve and config.data.validation_days > 0:
+        n_train = len(scenarios.train)
+        if config.data.validation_days >= n_train:
+            raise ValueError(
+                f"data.validation_days={config.data.validation_days} leaves no training day: the data ({scenarios.source}) "
+                f"has {n_train} train day(s); set data.validation_days to at most {n_train - 1} (0: no validation split)")
         scenarios = scenarios.carve_validation(config.data.validation_days, seed=config.data.split_seed)
     return scenarios
 
@@ -89,8 +96,34 @@ def load_algorithm(cls: type, path: str | Path, **kwargs: Any):
     return model
 
 
+def saved_algorithm(model_path: str | Path) -> str:
+    """The name of the SB3 algorithm class that saved ``model_path`` (an SB3 ``.zip``), read from its
+    ``data`` member without loading it: from the policy's module (``SAC``, ``TD3``, ``DQN``, ...; SB3
+    stores no algorithm name), ``DDPG`` for a TD3 policy with DDPG's fixed ``policy_delay = 1`` and
+    ``target_noise_clip = 0``, and ``SACLagrangian`` for evsafe's policy.
+
+    :raises ValueError: naming the file if it is not an SB3 model archive
+    """
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            data = json.loads(archive.read("data"))
+        module = str(data["policy_class"]["__module__"])
+    except (zipfile.BadZipFile, KeyError, TypeError, json.JSONDecodeError, OSError) as err:
+        raise ValueError(f"{model_path}: not a Stable-Baselines3 model archive ({type(err).__name__}: {err})") from None
+    if module == "evsafe.algos.policies":
+        return "SACLagrangian"
+    name = module.split(".")[-2].upper() if module.startswith("stable_baselines3.") else module
+    if name == "TD3" and data.get("policy_delay") == 1 and data.get("target_noise_clip") == 0.0:
+        return "DDPG"
+    return name
+
+
 def load_model(path: str | Path, env: Any = None):
-    """Load ``model.zip`` of a run folder (or a model file) with the class recorded in its config."""
+    """Load ``model.zip`` of a run folder (or a model file) with the class recorded in its config.
+
+    :raises ValueError: (one line) if the file was saved by another algorithm than the config's,
+        naming both
+    """
     path = Path(path)
     run_dir = path if path.is_dir() else path.parent
     model_path = path / "model.zip" if path.is_dir() else path
@@ -99,4 +132,25 @@ def load_model(path: str | Path, env: Any = None):
     config_path = run_dir / "config.yaml"
     if not config_path.exists():
         raise ValueError(f"{model_path}: no config.yaml beside it to tell which algorithm saved it")
-    return load_algorithm(algo_class(load_config(config_path).algo), model_path, env=env)
+    algo = load_config(config_path).algo
+    cls = algo_class(algo)
+    saved = saved_algorithm(model_path)
+    if saved != cls.__name__:
+        raise ValueError(f"{model_path}: saved by {saved}, but {config_path} says algo: {algo} ({cls.__name__}); "
+                         "put the run's own model there")
+    return load_algorithm(cls, model_path, env=env)
+
+
+def check_model_spaces(model: Any, env: Any, model_path: str | Path) -> None:
+    """Refuse (one line, naming both) a model whose observation or action space differs from ``env``'s."""
+    def describe(space: Any) -> str:
+        if hasattr(space, "spaces") and isinstance(space.spaces, dict):
+            return "Dict(" + ", ".join(f"{k}: {describe(v)}" for k, v in space.spaces.items()) + ")"
+        return f"{type(space).__name__}(shape={getattr(space, 'shape', None)}, dtype={getattr(space, 'dtype', None)})"
+
+    for name in ("observation_space", "action_space"):
+        mine, theirs = getattr(model, name), getattr(env, name)
+        if mine != theirs:
+            a, b = describe(mine), describe(theirs)
+            detail = f"{a} against {b}" if a != b else f"{a} with other bounds"
+            raise ValueError(f"{model_path}: the model's {name} does not match the run's env: {detail}")

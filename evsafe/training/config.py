@@ -139,6 +139,9 @@ DEFAULT_ENV: dict[str, Any] = {"voltage_model": "ac", "action_mode": "deadline_g
 SCENARIO_ENV_KEYS: frozenset[str] = frozenset(
     {"scenario_seed", "preset", "sessions_path", "prices_path", "solar_path", "n_days", "test_fraction"})
 
+#: The largest run seed (numpy's ``SeedSequence`` and SB3's ``set_random_seed`` take 32-bit seeds).
+MAX_SEED: int = 2**32 - 1
+
 #: SB3 constructor arguments that evsafe sets itself (env, seed, logging, buffer class).
 _RESERVED_ALGO_KEYS = frozenset(
     {"policy", "env", "seed", "tensorboard_log", "verbose", "device", "_init_setup_model",
@@ -345,6 +348,8 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo: unknown algorithm {self.algo!r}; choose one of {', '.join(ALGOS)}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed (--seed): expected an integer in [0, {MAX_SEED}] (numpy's seed range), got {self.seed!r}")
         for name in ("episodes", "eval_every_episodes", "checkpoint_every_episodes"):
             if getattr(self.train, name) < 0:
                 raise ValueError(f"train.{name} must be >= 0, got {getattr(self.train, name)!r}")
