@@ -55,6 +55,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import pandas as pd
 
+from evsafe import atomic
 from evsafe.baselines import REFERENCE_POLICY_NAMES, reference_policy
 
 #: Day-row metric columns, in report order.
@@ -117,16 +118,18 @@ class EvaluationResult:
                 f"{self.voltage_model} |")
 
     def write(self, out_dir: str | Path, name: str = "policy") -> Path:
-        """Write ``days.csv``, ``summary.csv`` and ``table.md`` (and ``steps.csv``) into ``out_dir``."""
+        """Write ``days.csv``, ``summary.csv`` and ``table.md`` (and ``steps.csv``) into ``out_dir``, each atomically."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        self.days.to_csv(out / "days.csv", index_label="day_index")
-        self.summary.to_csv(out / "summary.csv", index_label="statistic")
-        (out / "table.md").write_text(self.to_markdown(name) + "\n")
+        atomic.write_with(out / "days.csv", lambda tmp: self.days.to_csv(tmp, index_label="day_index"))
+        atomic.write_with(out / "summary.csv", lambda tmp: self.summary.to_csv(tmp, index_label="statistic"))
+        atomic.write_text(out / "table.md", self.to_markdown(name) + "\n")
         if self.steps is not None:
-            self.steps.to_csv(out / "steps.csv", index=False)
+            steps = self.steps
+            atomic.write_with(out / "steps.csv", lambda tmp: steps.to_csv(tmp, index=False))
         if self.voltages is not None:
-            np.save(out / "voltages.npy", self.voltages)
+            voltages = self.voltages
+            atomic.write_with(out / "voltages.npy", lambda tmp: np.save(tmp, voltages))
         return out
 
 

@@ -33,6 +33,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from evsafe import atomic  # noqa: E402
+
 ALGO_LABELS = {"sacl": "SACL", "sac": "SAC (penalty)", "ddpg": "DDPG (penalty)"}
 
 
@@ -84,7 +86,7 @@ def plot_reward_convergence(runs: pd.DataFrame, beta: float, path: Path, smooth:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
     return path
 
@@ -109,7 +111,7 @@ def plot_station_power(steps: pd.DataFrame, path: Path, day: int = 0, station: i
     ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], loc="upper left", fontsize=8)
     ax.set_title(f"Station {station} on test day {day}")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
     return path
 
@@ -132,7 +134,7 @@ def plot_vva_histogram(amounts: dict[float, np.ndarray], path: Path) -> Path:
     ax.set_title("Voltage violation amounts, SACL on the test days")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
     return path
 
@@ -154,7 +156,7 @@ def plot_beta_sweep(runs: pd.DataFrame, path: Path) -> Path:
     a2.set_ylabel("VVA, test days (p.u., AC)")
     fig.suptitle("SACL against the VVN / VVA weight beta of eq. (16)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
     return path
 
@@ -178,10 +180,23 @@ def learning_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str, pd
 
 
 def plot_learning_curves(curves: dict[str, pd.DataFrame], references: dict[str, pd.Series], path: Path) -> Path:
-    """Fig. 5: held-out cost (AUD) and VVN against training day, mean ± std over seeds."""
-    fig, axes = plt.subplots(1, 2, figsize=(10.0, 4.0))
-    for ax, metric, label in zip(axes, ("cost_aud", "vvn"), ("cost over the held-out days (AUD)", "VVN (bus-steps)"),
-                                 strict=True):
+    """Fig. 5: held-out cost (AUD) and VVN against training day, mean ± std over seeds; where a run
+    logged SACL's multiplier (``learning_curve.csv``'s ``lambda``), a third panel shows its trajectory."""
+    with_lambda = {algo: frame for algo, frame in curves.items()
+                   if "lambda" in frame and bool(np.isfinite(frame["lambda"].to_numpy(dtype=float)).any())}
+    panels = [("cost_aud", "cost over the held-out days (AUD)"), ("vvn", "VVN (bus-steps)")]
+    fig, axes = plt.subplots(1, 3 if with_lambda else 2, figsize=(15.0 if with_lambda else 10.0, 4.0))
+    if with_lambda:
+        ax = axes[2]
+        for algo, frame in with_lambda.items():
+            stats = frame.groupby("train_days")["lambda"].agg(["mean", "std"]).fillna(0.0)
+            days = stats.index.to_numpy(dtype=float)
+            line, = ax.plot(days, stats["mean"], label=ALGO_LABELS.get(algo, algo))
+            ax.fill_between(days, stats["mean"] - stats["std"], stats["mean"] + stats["std"], color=line.get_color(), alpha=0.2)
+        ax.set_xlabel("training day")
+        ax.set_ylabel("Lagrange multiplier lambda (train/lambda)")
+        ax.grid(alpha=0.3)
+    for ax, (metric, label) in zip(axes[:2], panels, strict=True):
         for algo, frame in curves.items():
             stats = frame.groupby("train_days")[metric].agg(["mean", "std"]).fillna(0.0)
             days = stats.index.to_numpy(dtype=float)
@@ -195,7 +210,7 @@ def plot_learning_curves(curves: dict[str, pd.DataFrame], references: dict[str, 
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
     return path
 
@@ -234,7 +249,7 @@ def plot_training_violations(curves: dict[str, np.ndarray], path: Path, smooth: 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic.write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
     return path
 

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from evsafe import atomic
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, with_overrides
 
 #: Metric columns of Table I (per policy: the total over the test days): VVN / VVA under exact AC
@@ -320,7 +321,7 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     rows = [row for task, row in zip(tasks, results, strict=True) if isinstance(task, RunSpec)]
     runs = pd.DataFrame(rows)
     runs["run_dir"] = [str(Path(d).relative_to(out_dir.resolve())) for d in runs["run_dir"]]
-    runs.to_csv(out_dir / "runs.csv", index=False)  # written again below with the idle-safe VVN
+    atomic.write_with(out_dir / "runs.csv", lambda tmp: runs.to_csv(tmp, index=False))  # again below, with the idle-safe VVN
 
     by_label = {row["label"]: row for task, row in zip(tasks, results, strict=True) if isinstance(task, BaselineSpec)}
     baselines = {r.label: by_label[r.label]["totals"] for r in references}  # Table I's row order
@@ -329,12 +330,12 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     for name, frame in days.items():
         baselines[name] = pd.concat([baselines[name], pd.Series({"vvn_idle_safe": idle_safe_vvn(frame, idle_safe)})])
     runs = with_idle_safe_vvn(runs, out_dir, idle_safe)
-    runs.to_csv(out_dir / "runs.csv", index=False)
+    atomic.write_with(out_dir / "runs.csv", lambda tmp: runs.to_csv(tmp, index=False))
     base_beta = float(base.env.beta)
     table = table1(runs, baselines, base_beta)
-    table.to_csv(out_dir / "table1.csv", index=False, float_format="%.6g")
+    atomic.write_with(out_dir / "table1.csv", lambda tmp: table.to_csv(tmp, index=False, float_format="%.6g"))
     markdown = table1_markdown(table)
-    (out_dir / "table1.md").write_text(markdown + "\n")
+    atomic.write_text(out_dir / "table1.md", markdown + "\n")
 
     from evsafe.figures import make_figures
 

@@ -19,6 +19,7 @@ suggested parameters.
 from __future__ import annotations
 
 import csv
+import io
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -27,6 +28,7 @@ from typing import Any
 
 import yaml
 
+from evsafe import atomic
 from evsafe.training.config import ExperimentConfig, with_overrides
 
 #: AUD per unit of safety cost above SACL's budget in the tuning objective (the default
@@ -141,12 +143,13 @@ def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | Non
 def _write_summary(study: Any, out: Path, base: ExperimentConfig, options: TuneOptions) -> None:
     done = [t for t in study.trials if t.value is not None]
     keys = sorted({k for t in done for k in t.params})
-    with (out / "trials.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["number", "objective", *keys, *TRIAL_METRICS, "run_dir"])
-        for t in done:
-            w.writerow([t.number, t.value, *[t.params.get(k) for k in keys],
-                        *[t.user_attrs.get(k) for k in (*TRIAL_METRICS, "run_dir")]])
+    buffer = io.StringIO()
+    w = csv.writer(buffer)
+    w.writerow(["number", "objective", *keys, *TRIAL_METRICS, "run_dir"])
+    for t in done:
+        w.writerow([t.number, t.value, *[t.params.get(k) for k in keys],
+                    *[t.user_attrs.get(k) for k in (*TRIAL_METRICS, "run_dir")]])
+    atomic.write_text(out / "trials.csv", buffer.getvalue())
     if done:
         # the base config with the best parameters and the tuned budget: it keeps the base's data
         # (all train days unless the base held some out) and its evaluation / checkpoint cadence
@@ -154,7 +157,7 @@ def _write_summary(study: Any, out: Path, base: ExperimentConfig, options: TuneO
                               algo_params={options.algo: suggest_fixed(study.best_trial, options.algo)},
                               source="best trial")
         raw = best.to_dict()
-        (out / "best.yaml").write_text(
+        atomic.write_text(out / "best.yaml",
             f"# best trial {study.best_trial.number} of {len(done)} (objective {study.best_value:.2f} AUD on "
             f"validation days), evsafe tune --algo {options.algo}\n" + yaml.safe_dump(raw, sort_keys=False))
 

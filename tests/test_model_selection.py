@@ -64,7 +64,16 @@ def test_selected_model_is_the_best_evaluated_one_and_the_last_is_kept(algo, tmp
     result, out = evaluate_run(run, days="validation", voltage_model="ac")
     assert result.totals["cost_aud"] == pytest.approx(curve["cost_aud"].iloc[best], rel=1e-9)
     assert out == run / "evaluation" / "validation" / "ac"
-    assert load_model(run / "final_model.zip").num_timesteps == status["completed_timesteps"]
+    final = load_model(run / "final_model.zip")
+    assert final.num_timesteps == status["completed_timesteps"]
+    # the multiplier's trajectory: SACL's lambda at each evaluation, nan for SAC
+    lam = pd.read_csv(run / "learning_curve.csv")["lambda"].to_numpy()
+    if algo == "sacl":
+        # the last row is taken at the last env step, before that step's gradient updates; each dual
+        # (Adam, lr 1e-3) step moves lambda by about 1e-3 at most
+        assert np.all(lam >= 0.0) and lam[-1] > 0.0 and lam[-1] == pytest.approx(final.lagrange_multiplier, abs=0.01)
+    else:
+        assert np.isnan(lam).all()
 
 
 def test_evaluate_run_judges_on_the_test_days_not_the_validation_days(tmp_path):

@@ -27,7 +27,7 @@ from evsafe.algos.extractors import (
 from evsafe.algos.lagrange import LagrangeConfig, LagrangeMultiplier, LagrangeNetwork
 from evsafe.algos.policies import MultiInputPolicy, SACLagrangianPolicy
 from evsafe.algos.sac_lagrangian import SACLagrangian
-from evsafe.algos.toy_cmdp import TradeoffCMDP
+from evsafe.algos.toy_cmdp import BudgetAllocationCMDP, TradeoffCMDP
 
 __all__ = [
     "CostDictReplayBuffer",
@@ -48,6 +48,7 @@ __all__ = [
     "StationPoolingExtractor",
     "StationSummaryExtractor",
     "TradeoffCMDP",
+    "BudgetAllocationCMDP",
     "env_layout_kwargs",
     "station_features_kwargs",
     "station_pooling_kwargs",

@@ -38,6 +38,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
+from evsafe import atomic
 from evsafe.envs import physics
 
 #: Sources of demonstrations (``train.demonstrations``).
@@ -133,10 +134,7 @@ def oracle_plans(config: Any, scenarios: Any, cache_dir: str | Path | None = Non
         policy.begin_day(env)
         plans[d] = np.asarray(policy.schedules[-1].p_kw, dtype=float)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **{f"day_{d}": p for d, p in plans.items()})
-        tmp.replace(path)
+        atomic.write_with(path, lambda tmp: np.savez_compressed(tmp, **{f"day_{d}": p for d, p in plans.items()}))
     return plans
 
 

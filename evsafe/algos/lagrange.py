@@ -20,6 +20,11 @@ Two models of the multiplier (``lambda_model=`` of ``SACLagrangian``):
   - ``"pid"``: the PID-Lagrangian of Stooke, Achiam & Abbeel (ICML 2020), with error
     ``e = J_c - d``: ``I <- max(0, I + ki e)``, ``lambda = clip(kp e + I + kd max(0, J_c - J_c_prev),
     0, lambda_max)``. ``I`` starts at ``lambda_init``.
+  - ``"relative"``: a plain (not Adam) gradient step on the relative violation,
+    ``lambda <- clip(lambda + lr (J_c - d) / d, 0, lambda_max)``. The step is proportional to the
+    violation, so it shrinks as ``J_c`` nears ``d`` (Adam's normalised step does not: with an
+    estimate that lags the policy by episodes it settles into a limit cycle around ``lambda*``),
+    and dividing by ``d`` makes ``lr`` independent of the cost's units. Needs ``d > 0``.
 
 * ``"network"`` (:class:`LagrangeNetwork`): the paper's "Lagrange network" (section IV: two hidden
   layers, ReLU), a state-dependent multiplier ``lambda(s) = min(softplus(f_theta(s)), lambda_max) >= 0``
@@ -52,7 +57,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 from torch.nn import functional as F
 
-LAMBDA_UPDATES = ("gradient", "pid")
+LAMBDA_UPDATES = ("gradient", "pid", "relative")
 LAMBDA_MODELS = ("scalar", "network")
 
 # Defaults of the dual variable (dimensionless unless noted), used by LagrangeConfig and SACLagrangian.
@@ -75,10 +80,10 @@ class LagrangeConfig:
     """Validated settings of :class:`LagrangeMultiplier` / :class:`LagrangeNetwork` (dimensionless unless noted).
 
     :param lambda_init: initial multiplier, >= 0
-    :param lambda_lr: step size of the ``"gradient"`` rule (> 0; unused by ``"pid"``); for the network,
+    :param lambda_lr: step size of the ``"gradient"`` and ``"relative"`` rules (> 0; unused by ``"pid"``); for the network,
         the optimiser's learning rate on its weights
     :param lambda_max: upper bound of the projection (``None``: no upper bound)
-    :param update: ``"gradient"`` or ``"pid"`` (the network supports ``"gradient"`` only)
+    :param update: ``"gradient"``, ``"pid"`` or ``"relative"`` (the network supports ``"gradient"`` only)
     :param pid_kp, pid_ki, pid_kd: PID gains, each >= 0 (used by ``"pid"`` only)
     :param optimizer_class: optimiser of the ``"gradient"`` rule
     :param optimizer_kwargs: extra optimiser arguments (learning rate excluded)
@@ -153,6 +158,14 @@ class LagrangeMultiplier(nn.Module):
         if not math.isfinite(constraint_estimate):
             raise ValueError(f"constraint estimate J_c={constraint_estimate!r} is not finite")
         violation = constraint_estimate - cost_limit  # J_c - d
+        if self.config.update == "relative":
+            if not cost_limit > 0:
+                raise ValueError(f'lambda_update="relative" divides by the cost limit d, which must be > 0, got {cost_limit!r}')
+            lambda_loss = self.value * (-violation)  # lambda (d - J_c)   (20)
+            with th.no_grad():  # lambda <- lambda + lr (J_c - d) / d, then the projection
+                self.multiplier.add_(self.config.lambda_lr * violation / cost_limit)
+            self._project()
+            return lambda_loss
         if self.config.update == "gradient":
             assert self.optimizer is not None
             lambda_loss = self.value * (-violation)  # lambda (d - J_c), descended in lambda   (20)

@@ -187,9 +187,10 @@ class SACLagrangian(SAC):
     :param lambda_net_arch: hidden layers of the Lagrange network (``None``: the actor's, SB3 default
         ``[256, 256]``, as the paper uses one two-hidden-layer ReLU architecture for all networks)
     :param lambda_init: initial ``lambda`` (>= 0; the network starts at ``max(lambda_init, 0.01)``)
-    :param lambda_lr: step size of the ``"gradient"`` dual update (the network's Adam learning rate)
+    :param lambda_lr: step size of the ``"gradient"`` and ``"relative"`` dual updates (the network's Adam learning rate)
     :param lambda_max: projection upper bound (``None``: unbounded)
-    :param lambda_update: ``"gradient"`` (Adam on eq. (20), then projection) or ``"pid"`` (scalar only)
+    :param lambda_update: ``"gradient"`` (Adam on eq. (20), then projection), ``"pid"`` or ``"relative"`` (a plain
+        step on ``(J_c - d) / d``; both scalar only)
     :param pid_kp, pid_ki, pid_kd: PID-Lagrangian gains (``lambda_update="pid"``)
     :param lambda_update_interval: dual step every this many gradient steps (k >= 1)
     :param lambda_warmup_steps: no dual step before this many env steps (``num_timesteps``)
@@ -332,6 +333,8 @@ class SACLagrangian(SAC):
             raise ValueError("SACLagrangian needs cost_limit= (the per-episode cost budget d of eq. (19))")
         if not isinstance(self.cost_limit, (int, float)) or not math.isfinite(self.cost_limit) or self.cost_limit < 0:
             raise ValueError(f"cost_limit must be a finite number >= 0, got {self.cost_limit!r}")
+        if self.lambda_update == "relative" and not self.cost_limit > 0:
+            raise ValueError(f'lambda_update="relative" steps on (J_c - d) / d: cost_limit must be > 0, got {self.cost_limit!r}')
         if self.gamma_c is not None and not (0.0 <= self.gamma_c < 1.0):
             raise ValueError(f"gamma_c must be in [0, 1), got {self.gamma_c!r}")
         if self.constraint_estimate not in CONSTRAINT_ESTIMATES:

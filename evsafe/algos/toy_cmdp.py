@@ -1,6 +1,9 @@
-"""A one-dimensional constrained MDP with a closed-form constrained optimum (tests and benchmarks).
+"""Small constrained MDPs with closed-form constrained optima (tests and benchmarks).
 
-Each step the agent picks ``a in [-1, 1]`` (the ``action_dim`` entries are averaged, so larger
+:class:`TradeoffCMDP` trades reward against cost in one action; :class:`BudgetAllocationCMDP`
+asks *where* to spend a budget, as an EV controller spends its voltage budget on the cheap hours.
+
+TradeoffCMDP. Each step the agent picks ``a in [-1, 1]`` (the ``action_dim`` entries are averaged, so larger
 action spaces have the same optimum) and receives
 
     reward r(a) = -(a - 1)^2            (maximal at a = 1)
@@ -67,3 +70,68 @@ class TradeoffCMDP(gym.Env):
         self._x = float(self.np_random.uniform(-1.0, 1.0))
         truncated = self._t >= self.episode_length
         return self._obs(), reward, False, truncated, {"cost": cost}
+
+
+class BudgetAllocationCMDP(gym.Env):
+    """Spend a per-episode budget on the steps where it is worth most (a continuous knapsack).
+
+    Each step shows a value ``v_t ~ U(0, 1)`` (i.i.d., observed before acting). The agent picks
+    ``a in [-1, 1]`` (entries averaged, as in :class:`TradeoffCMDP`), spends ``u = (a + 1) / 2 in [0, 1]``
+    and receives
+
+        reward r = v_t u        cost c = u   (``info["cost"]``)
+
+    for ``episode_length`` steps (then ``truncated=True``). The observation is ``[v_t, t / T]``.
+
+    Derived references (hand computation; ``v`` is i.i.d. and no action changes the future, so they
+    hold for every discount factor): the Lagrangian ``v u - lambda u`` is maximised by ``u = 1`` where
+    ``v > lambda`` and ``u = 0`` below. With an episode cost limit ``d < T`` the constrained optimum is
+    that threshold rule with ``lambda* = q = 1 - d / T`` (it spends ``T P(v > q) = d``) and the
+    episode reward ``T (1 - q^2) / 2``. Spending evenly (``u = d / T`` everywhere), which meets the
+    limit without learning where to spend, earns ``T (d / T) / 2 = d / 2``. Unconstrained: ``u = 1``,
+    reward ``T / 2``, cost ``T``.
+
+    :param episode_length: ``T``, steps per episode (>= 1)
+    :param action_dim: action dimension (>= 1; entries are averaged)
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, episode_length: int = 10, action_dim: int = 1):
+        if not isinstance(episode_length, int) or episode_length < 1:
+            raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
+        if not isinstance(action_dim, int) or action_dim < 1:
+            raise ValueError(f"action_dim must be a positive int, got {action_dim!r}")
+        self.episode_length = episode_length
+        self.observation_space = spaces.Box(low=0.0, high=1.0, shape=(2,), dtype=np.float32)
+        self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(action_dim,), dtype=np.float32)
+        self._t = 0
+        self._v = 0.0
+
+    @staticmethod
+    def optimum(cost_limit: float, episode_length: int) -> tuple[float, float]:
+        """``(episode reward, lambda*)`` of the constrained optimum for limit ``d = cost_limit`` (see the class docstring)."""
+        if not 0.0 <= cost_limit:
+            raise ValueError(f"cost_limit must be >= 0, got {cost_limit!r}")
+        q = max(0.0, 1.0 - cost_limit / episode_length)
+        return episode_length * (1.0 - q**2) / 2.0, q
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self._v, self._t / self.episode_length], dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._t = 0
+        self._v = float(self.np_random.uniform(0.0, 1.0))
+        return self._obs(), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != self.action_space.shape or not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite with shape {self.action_space.shape}, got {action!r}")
+        u = (float(np.clip(action, -1.0, 1.0).mean()) + 1.0) / 2.0
+        reward = self._v * u
+        self._t += 1
+        self._v = float(self.np_random.uniform(0.0, 1.0))
+        truncated = self._t >= self.episode_length
+        return self._obs(), reward, False, truncated, {"cost": u}

@@ -48,7 +48,6 @@ station's charging rating (block ``"base_action"`` in :attr:`ResidualAction.obs_
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -56,6 +55,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from evsafe import atomic
 from evsafe.envs import physics
 
 #: Where the base policy acts (:class:`ResidualAction`'s ``base_mode``).
@@ -99,10 +99,8 @@ class BaseActionCache:
     def put(self, key: str, actions: np.ndarray) -> None:
         self._store(key, actions)
         if self.directory is not None:
-            self.directory.mkdir(parents=True, exist_ok=True)
-            tmp = self.directory / f".{key}.{os.getpid()}.tmp.npy"
-            np.save(tmp, self._days[key])
-            os.replace(tmp, self.directory / f"{key}.npy")
+            actions = self._days[key]
+            atomic.write_with(self.directory / f"{key}.npy", lambda tmp: np.save(tmp, actions))
 
     def _store(self, key: str, actions: np.ndarray) -> None:
         actions = np.array(actions, dtype=np.float64)

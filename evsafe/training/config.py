@@ -34,6 +34,7 @@ from typing import Any
 
 import yaml
 
+from evsafe import atomic
 from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES
 from evsafe.safety.filter import SafetyFilterConfig
 from evsafe.training.hyperparameters import check_hyperparameters
@@ -654,4 +655,4 @@ def load_config(path: str | Path) -> ExperimentConfig:
 
 
 def save_config(config: ExperimentConfig, path: str | Path) -> None:
-    Path(path).write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+    atomic.write_text(path, yaml.safe_dump(config.to_dict(), sort_keys=False))

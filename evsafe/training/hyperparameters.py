@@ -139,7 +139,7 @@ HYPERPARAMETER_RULES: dict[str, Rule] = {
     # SACLagrangian (evsafe.algos.sac_lagrangian, evsafe.algos.lagrange)
     "cost_limit": optional(number(0.0)),
     "cost_key": Rule("a non-empty string (the info key of the step cost)", lambda v: isinstance(v, str) and len(v) > 0),
-    "gamma_c": optional(number(0.0, 1.0)),
+    "gamma_c": optional(number(0.0, 1.0, high_open=True)),
     "constraint_estimate": choice("episode", "critic"),
     "cost_window_episodes": integer(1),
     "episode_length_steps": optional(integer(1)),
@@ -149,7 +149,7 @@ HYPERPARAMETER_RULES: dict[str, Rule] = {
     "lambda_init": number(0.0),
     "lambda_lr": number(0.0, low_open=True),
     "lambda_max": optional(number(0.0)),
-    "lambda_update": choice("gradient", "pid"),
+    "lambda_update": choice("gradient", "pid", "relative"),
     "pid_kp": number(0.0),
     "pid_ki": number(0.0),
     "pid_kd": number(0.0),

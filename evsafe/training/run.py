@@ -22,14 +22,17 @@ on the unwrapped env, reading ``info["cost"]``.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import shutil
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -37,6 +40,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from evsafe import atomic
 from evsafe.training.builders import (  # noqa: F401 (re-exported)
     build_scenarios,
     env_config,
@@ -234,11 +238,8 @@ class EpisodeMetricsCallback(BaseCallback):
         n_envs = self.training_env.num_envs
         self._sums = np.zeros((n_envs, len(EPISODE_SUM_KEYS)))
         self._reward = np.zeros(n_envs)
-        new = not self.csv_path.exists()
-        self._file = self.csv_path.open("a", newline="")
-        self._writer = csv.writer(self._file)
-        if new:
-            self._writer.writerow(["timesteps", "reward_aud", *EPISODE_SUM_KEYS])
+        # the file's text so far (a resumed run's rows up to its checkpoint); rewritten atomically per episode
+        self._text = self.csv_path.open(newline="").read() if self.csv_path.exists() else _csv_line(["timesteps", "reward_aud", *EPISODE_SUM_KEYS])
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
@@ -250,8 +251,8 @@ class EpisodeMetricsCallback(BaseCallback):
             if dones[i]:
                 row = dict(zip(EPISODE_SUM_KEYS, self._sums[i].tolist(), strict=True))
                 row["reward_aud"] = float(self._reward[i])
-                self._writer.writerow([self.num_timesteps, row["reward_aud"], *self._sums[i].tolist()])
-                self._file.flush()
+                self._text += _csv_line([self.num_timesteps, row["reward_aud"], *self._sums[i].tolist()])
+                atomic.write_text(self.csv_path, self._text)
                 self._recent = (self._recent + [row])[-100:]
                 self._sums[i] = 0.0
                 self._reward[i] = 0.0
@@ -262,20 +263,21 @@ class EpisodeMetricsCallback(BaseCallback):
                 self.logger.record(f"rollout/ep_{key}_mean", float(np.mean([r[key] for r in self._recent])))
         return True
 
-    def _on_training_end(self) -> None:
-        self._file.close()
 
 
 #: Columns of ``learning_curve.csv``: the Table I metrics of the held-out days at each evaluation.
+#: ``lambda`` is SACL's Lagrange multiplier at the evaluation (``nan`` for the other algorithms).
 LEARNING_CURVE_COLUMNS: tuple[str, ...] = ("timesteps", "train_days", "cost_aud", "unfinished_kwh", "vvn", "vva_pu",
-                                           "safety_cost")
+                                           "safety_cost", "lambda")
+#: The Table I metrics among :data:`LEARNING_CURVE_COLUMNS` (also logged as ``eval/<key>``).
+LEARNING_CURVE_METRICS: tuple[str, ...] = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "safety_cost")
 
 
 class LearningCurveCallback(BaseCallback):
     """Every ``every`` env steps, evaluates the current policy (deterministic) on the held-out
     days with :func:`evsafe.evaluate` (the same code as Table I) and appends one row to
     ``learning_curve.csv`` (:data:`LEARNING_CURVE_COLUMNS`: totals over those days, AUD / kWh /
-    bus-steps / p.u.); also logs ``eval/cost_aud``, ``eval/unfinished_kwh``, ``eval/vvn``,
+    bus-steps / p.u.) and, for SACL, the multiplier ``lambda`` at that moment; also logs ``eval/cost_aud``, ``eval/unfinished_kwh``, ``eval/vvn``,
     ``eval/vva_pu`` and ``eval/safety_cost`` to TensorBoard. A row is also written at step 0
     (the untrained policy) and at the end of training. On resume, rows after the checkpoint
     were dropped by :func:`resume` and are recomputed.
@@ -301,8 +303,13 @@ class LearningCurveCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         if not self.csv_path.exists():
-            self.csv_path.write_text(",".join(LEARNING_CURVE_COLUMNS) + "\n")
+            atomic.write_text(self.csv_path, ",".join(LEARNING_CURVE_COLUMNS) + "\n")
             self._evaluate()
+        else:  # a run folder written before a column was added: keep its rows, add the column (nan)
+            old = pd.read_csv(self.csv_path)
+            if tuple(old.columns) != LEARNING_CURVE_COLUMNS:
+                atomic.write_with(self.csv_path, lambda tmp: old.reindex(columns=list(LEARNING_CURVE_COLUMNS)).to_csv(
+                    tmp, index=False, float_format="%.10g"))
         self._next = (self.num_timesteps // self.every + 1) * self.every
 
     def _on_step(self) -> bool:
@@ -320,17 +327,18 @@ class LearningCurveCallback(BaseCallback):
 
         totals = evaluate(self.model, split="test", days=self.days, env=self.eval_env).totals
         row = {"timesteps": self.num_timesteps, "train_days": self.num_timesteps / self.steps_per_day,
-               **{k: float(totals[k]) for k in LEARNING_CURVE_COLUMNS[2:]}}
-        with self.csv_path.open("a") as f:
-            f.write(",".join(f"{row[k]:.10g}" for k in LEARNING_CURVE_COLUMNS) + "\n")
+               **{k: float(totals[k]) for k in LEARNING_CURVE_METRICS},
+               "lambda": float(getattr(self.model, "lagrange_multiplier", float("nan")))}
+        line = ",".join(f"{row[k]:.10g}" for k in LEARNING_CURVE_COLUMNS) + "\n"
+        atomic.write_text(self.csv_path, self.csv_path.read_text() + line)
         self._last_row_steps = self.num_timesteps
-        for key in LEARNING_CURVE_COLUMNS[2:]:
+        for key in LEARNING_CURVE_METRICS:
             self.logger.record(f"{self.log_prefix}/{key}", row[key])
         if self.selector is not None and self.best_path is not None:
             score = tuple(float(x) for x in self.selector(totals))
             if self.best_score is None or score < self.best_score:
                 self.best_score, self.best_timesteps = score, self.num_timesteps
-                self.model.save(self.best_path)
+                atomic.write_with(self.best_path, self.model.save)
                 _update_status(self.best_path.parent, selected_timesteps=self.num_timesteps, selection_score=list(score))
 
 
@@ -360,20 +368,25 @@ class CheckpointWithBuffer(BaseCallback):
             self._next = (self.num_timesteps // self.every + 1) * self.every
 
 
+#: Checkpoint pairs a run keeps: the newest and the one before it, the fallback if the newest is damaged.
+KEPT_CHECKPOINTS = 2
+
+
 def save_checkpoint(model: BaseAlgorithm, run_dir: Path) -> Path:
-    """Save model and replay buffer as the run's checkpoint; once both files are written and
-    ``run.json`` points at them, older checkpoints are deleted (a replay buffer is tens of MB,
-    and resuming needs only the newest complete pair)."""
+    """Save model and replay buffer as the run's newest checkpoint, each file atomically
+    (:mod:`evsafe.atomic`); once both are in place and ``run.json`` points at them, all but the
+    :data:`KEPT_CHECKPOINTS` newest pairs are deleted (a replay buffer is tens of MB)."""
     ckpt = Path(run_dir) / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
+    atomic.remove_stale(ckpt)
     steps = model.num_timesteps
     path = ckpt / f"model_{steps}_steps.zip"
-    model.save(path)
-    model.save_replay_buffer(ckpt / f"replay_buffer_{steps}_steps.pkl")
+    atomic.write_with(path, model.save)
+    atomic.write_with(ckpt / f"replay_buffer_{steps}_steps.pkl", model.save_replay_buffer)
     _update_status(run_dir, completed_timesteps=steps, last_checkpoint=path.name)
-    for old in (*ckpt.glob("model_*_steps.zip"), *ckpt.glob("replay_buffer_*_steps.pkl")):
-        if int(old.stem.split("_")[-2]) < steps:
-            old.unlink()
+    for _, old_model, old_buffer in _checkpoint_pairs(run_dir)[KEPT_CHECKPOINTS:]:
+        old_model.unlink()
+        old_buffer.unlink()
     return path
 
 
@@ -381,20 +394,49 @@ def _update_status(run_dir: Path, **changes: Any) -> dict[str, Any]:
     status_path = Path(run_dir) / "run.json"
     status = json.loads(status_path.read_text()) if status_path.exists() else {}
     status.update(changes)
-    status_path.write_text(json.dumps(status, indent=2))
+    atomic.write_text(status_path, json.dumps(status, indent=2))
     return status
 
 
-def latest_checkpoint(run_dir: Path) -> tuple[Path, Path] | None:
-    """``(model_zip, replay_buffer_pkl)`` of the newest complete checkpoint, or ``None``."""
+def _checkpoint_pairs(run_dir: Path) -> list[tuple[int, Path, Path]]:
+    """``(steps, model_zip, replay_buffer_pkl)`` of every checkpoint with both files, newest first."""
     ckpt = Path(run_dir) / "checkpoints"
-    best: tuple[int, Path, Path] | None = None
+    pairs = []
     for model_zip in ckpt.glob("model_*_steps.zip"):
         steps = int(model_zip.stem.split("_")[1])
         buffer = ckpt / f"replay_buffer_{steps}_steps.pkl"
-        if buffer.exists() and (best is None or steps > best[0]):
-            best = (steps, model_zip, buffer)
-    return None if best is None else (best[1], best[2])
+        if buffer.exists():
+            pairs.append((steps, model_zip, buffer))
+    return sorted(pairs, reverse=True)
+
+
+def latest_checkpoint(run_dir: Path) -> tuple[Path, Path] | None:
+    """``(model_zip, replay_buffer_pkl)`` of the newest checkpoint with both files, or ``None``."""
+    pairs = _checkpoint_pairs(run_dir)
+    return None if not pairs else (pairs[0][1], pairs[0][2])
+
+
+def load_checkpoint(run_dir: Path, config: ExperimentConfig, env: Any) -> BaseAlgorithm:
+    """The model of the newest checkpoint that loads, with its replay buffer.
+
+    A damaged newest checkpoint (a cut or garbled file) is reported in one line on stderr and the
+    previous one is tried. :raises ValueError: (one line) if no checkpoint loads.
+    """
+    pairs = _checkpoint_pairs(run_dir)
+    if not pairs:
+        raise ValueError(f"{run_dir} has no checkpoint to resume from; start it again with train")
+    failures = []
+    for steps, model_zip, buffer in pairs:
+        try:
+            model = load_algorithm(algo_class(config.algo), model_zip, env=env, tensorboard_log=str(run_dir / "tb"))
+            model.load_replay_buffer(buffer)
+        except Exception as err:  # any damage: zip, pickle, torch or shape errors
+            failures.append(f"{model_zip.name} ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})")
+            print(f"evsafe: checkpoint at {steps} steps in {run_dir} is damaged ({failures[-1]}); "
+                  "trying the previous one", file=sys.stderr)
+            continue
+        return model
+    raise ValueError(f"{run_dir}: no usable checkpoint ({'; '.join(failures)}); start the run again with train")
 
 
 def total_timesteps(config: ExperimentConfig, scenarios) -> int:
@@ -521,14 +563,12 @@ def resume(run_dir: str | Path, progress_bar: bool = False) -> Path:
     status = json.loads((run_dir / "run.json").read_text())
     if status.get("finished"):
         return run_dir
-    found = latest_checkpoint(run_dir)
-    if found is None:
+    if latest_checkpoint(run_dir) is None:
         raise ValueError(f"{run_dir} has no checkpoint to resume from; start it again with train")
     torch.set_num_threads(1)
     scenarios = build_scenarios(config)
     env = make_training_env(config, scenarios)
-    model = load_algorithm(algo_class(config.algo), found[0], env=env, tensorboard_log=str(run_dir / "tb"))
-    model.load_replay_buffer(found[1])
+    model = load_checkpoint(run_dir, config, env)
     _truncate_episodes(run_dir / "episodes.csv", model.num_timesteps)
     _truncate_episodes(run_dir / "learning_curve.csv", model.num_timesteps)
     _truncate_episodes(run_dir / "validation_curve.csv", model.num_timesteps)
@@ -557,8 +597,14 @@ def _truncate_episodes(csv_path: Path, up_to: int) -> None:
         return
     rows = list(csv.reader(csv_path.open()))
     kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= up_to]
-    with csv_path.open("w", newline="") as f:
-        csv.writer(f).writerows(kept)
+    atomic.write_text(csv_path, "".join(_csv_line(r) for r in kept))
+
+
+def _csv_line(row: Sequence[Any]) -> str:
+    """One CSV row as the ``csv`` module writes it (``\\r\\n``-terminated)."""
+    buffer = io.StringIO()
+    csv.writer(buffer).writerow(row)
+    return buffer.getvalue()
 
 
 def _learn(model: BaseAlgorithm, config: ExperimentConfig, scenarios, run_dir: Path, target: int,
@@ -571,9 +617,9 @@ def _learn(model: BaseAlgorithm, config: ExperimentConfig, scenarios, run_dir: P
         model.learn(total_timesteps=remaining, callback=callbacks,
                     reset_num_timesteps=reset, progress_bar=progress_bar, tb_log_name="run")
     if config.train.select_model == "validation" and (run_dir / "best_model.zip").exists():
-        model.save(run_dir / "final_model.zip")
-        shutil.copyfile(run_dir / "best_model.zip", run_dir / "model.zip")
+        atomic.write_with(run_dir / "final_model.zip", model.save)
+        atomic.write_with(run_dir / "model.zip", lambda tmp: shutil.copyfile(run_dir / "best_model.zip", tmp))
     else:
-        model.save(run_dir / "model.zip")
+        atomic.write_with(run_dir / "model.zip", model.save)
     _update_status(run_dir, completed_timesteps=model.num_timesteps, finished=True)
     return run_dir
