@@ -178,7 +178,7 @@ def _next_run_dir(root: Path, stem: str) -> Path:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from evsafe.evaluation import evaluate_run
+    from evsafe.training.evaluate import evaluate_run
 
     _, out = evaluate_run(args.model, voltage_model=args.voltage_model, out_dir=args.out,
                           progress=not args.no_progress, safety_filter=args.safety_filter)
@@ -188,7 +188,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from evsafe.evaluation import evaluate_baseline
+    from evsafe.training.evaluate import evaluate_baseline
 
     config = _config(args)
     filtered = args.safety_filter if args.safety_filter is not None else config.safety_filter.enabled

@@ -200,7 +200,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     """
     import torch
 
-    from evsafe.evaluation import evaluate_run
+    from evsafe.training.evaluate import evaluate_run
     from evsafe.training.run import train_or_resume
 
     torch.set_num_threads(1)
@@ -263,7 +263,7 @@ def run_baseline(spec: BaselineSpec) -> dict[str, Any]:
     """Evaluate one reference policy on the test days (writing its tables into ``spec.out_dir``);
     returns ``{"label", "totals" (Series), "days" (DataFrame)}``. An error is raised, not retried:
     a reference policy is deterministic, so a second try would fail the same way."""
-    from evsafe.evaluation import evaluate_baseline
+    from evsafe.training.evaluate import evaluate_baseline
 
     config = config_from_dict(spec.config, source=f"reference policy {spec.label}")
     result = evaluate_baseline(spec.name, config, out_dir=spec.out_dir, safety_filter=spec.safety_filter)

@@ -105,7 +105,7 @@ def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | Non
         import optuna
     except ImportError:
         raise ValueError("evsafe tune needs Optuna: pip install 'evsafe[tune]'") from None
-    from evsafe.evaluation import evaluate_run
+    from evsafe.training.evaluate import evaluate_run
     from evsafe.training.run import train
 
     base = base or ExperimentConfig()

@@ -73,8 +73,8 @@ def data_overrides(preset: str | None) -> dict[str, Any]:
 
 
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
-    from evsafe.evaluation import evaluate_run
     from evsafe.training.config import ExperimentConfig, with_overrides
+    from evsafe.training.evaluate import evaluate_run
     from evsafe.training.run import train_or_resume
 
     variant = VARIANTS[spec["variant"]]

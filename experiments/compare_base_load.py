@@ -4,7 +4,7 @@ For every day of ``ScenarioSet.default(seed=0)`` (75 days, the stressed layout: 
 normalisation, peak multiplier 0.59): the feeder's daily energy (MWh) and peak (MW, quarter-hour),
 and the idle network's minimum voltage (p.u., exact AC, lightsim2grid) and AC-violating bus-steps
 (outside [0.95, 1.05] p.u.), under ``base_load: mix`` and ``base_load: network``
-(evsafe.grid.network.base_load_kw), and for reference ``native``: SimBench's own time series
+(evsafe.data.base_load.base_load_kw), and for reference ``native``: SimBench's own time series
 ``p_mw x pload(t)``, ``q_mvar x qload(t)`` without evsafe's scaling (not an env option).
 docs/networks.md quotes the output.
 
@@ -18,8 +18,9 @@ import argparse
 import numpy as np
 
 from evsafe.data import ScenarioSet
+from evsafe.data.base_load import base_load_kw
 from evsafe.data.simbench_profiles import read_simbench_columns
-from evsafe.grid.network import base_load_kw, load_network
+from evsafe.grid.network import load_network
 from evsafe.grid.voltage import make_voltage_model
 
 

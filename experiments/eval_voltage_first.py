@@ -20,8 +20,8 @@ from typing import Any
 
 
 def evaluate_voltage_first(run_dir: str) -> dict[str, Any]:
-    from evsafe.evaluation import evaluate_run
     from evsafe.training.config import load_config
+    from evsafe.training.evaluate import evaluate_run
 
     run = Path(run_dir)
     config = load_config(run / "config.yaml")

@@ -14,7 +14,13 @@ import pytest
 import torch as th
 from stable_baselines3 import SAC
 
-from evsafe.algos import SACLagrangian, TradeoffCMDP
+from evsafe.algos import (
+    BudgetAllocationCMDP,
+    LagrangeConfig,
+    LagrangeMultiplier,
+    SACLagrangian,
+    TradeoffCMDP,
+)
 
 th.set_num_threads(1)
 
@@ -156,3 +162,76 @@ def test_bad_constraint_settings_raise():
         SACLagrangian("MlpPolicy", env, cost_limit=1.0, episode_end="timeout")
     with pytest.raises(ValueError, match="n_cost_critics"):
         SACLagrangian("MlpPolicy", env, cost_limit=1.0, policy_kwargs=dict(n_cost_critics=0))
+
+
+# --------------------------------------------------------------------------- BudgetAllocationCMDP
+# Where to spend a budget (BudgetAllocationCMDP, evsafe/algos/toy_cmdp.py): value v ~ U(0, 1) seen each
+# step, reward v u, cost u in [0, 1]. Hand-computed optimum for d = 0.3 T: spend fully where v > q = 0.7,
+# lambda* = q = 0.7, episode reward T (1 - q^2) / 2 = 0.255 T; spending evenly earns only d / 2 = 0.15 T.
+BUDGET_T = 96  # the EV env's day length: a cost estimate that changes once per 96 steps
+BUDGET_D = 0.3 * BUDGET_T
+FAST = dict(learning_starts=200, batch_size=64, gamma=0.9, learning_rate=3e-3, ent_coef=0.001,
+            policy_kwargs=dict(net_arch=[32, 32]), lambda_max=20.0, cost_window_episodes=1, seed=0, device="cpu")
+
+
+def evaluate_budget_allocation(model, n_episodes: int = 50, seed: int = 1000) -> tuple[float, float]:
+    """Mean episode reward and cost of the deterministic policy on BudgetAllocationCMDP(BUDGET_T)."""
+    env = BudgetAllocationCMDP(BUDGET_T)
+    rewards, costs = [], []
+    for k in range(n_episodes):
+        obs, _ = env.reset(seed=seed + k)
+        reward = cost = 0.0
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, r, terminated, truncated, info = env.step(action)
+            reward, cost, done = reward + r, cost + info["cost"], terminated or truncated
+        rewards.append(reward)
+        costs.append(cost)
+    return float(np.mean(rewards)), float(np.mean(costs))
+
+
+def test_budget_allocation_optimum_is_the_hand_computed_threshold_rule():
+    reward_star, lambda_star = BudgetAllocationCMDP.optimum(BUDGET_D, BUDGET_T)
+    assert lambda_star == pytest.approx(0.7) and reward_star == pytest.approx(0.255 * BUDGET_T)
+
+    class Threshold:  # spend fully above the value q, nothing below
+        def __init__(self, q: float):
+            self.q = q
+
+        def predict(self, obs, deterministic=True):
+            return np.array([1.0 if obs[0] > self.q else -1.0], dtype=np.float32), None
+
+    reward, cost = evaluate_budget_allocation(Threshold(lambda_star), n_episodes=200)
+    assert cost == pytest.approx(BUDGET_D, rel=0.03) and reward == pytest.approx(reward_star, rel=0.03)
+    _, always_cost = evaluate_budget_allocation(Threshold(-1.0), n_episodes=1)  # v > -1 always: u = 1
+    assert always_cost == BUDGET_T
+
+
+def test_relative_dual_step_reaches_the_constrained_optimum_where_adam_oscillates():
+    # Measured (4,000 steps, seeds 0-3, 100 evaluation episodes; docs/tuning.md): lambda_update="relative",
+    # lr 1e-3 ended within 10 % of the optimum's reward and the limit in 3 of 4 seeds at T = 96 (seed 0:
+    # -1.6 % / -1.9 %, lambda 0.690); Adam (the "gradient" rule, lr 1e-3, 5-episode window) in 1 of 4,
+    # its lambda swinging between 0.45 and 0.89 (seed 0: -20.4 % / -23.5 %, lambda 0.774).
+    reward_star, lambda_star = BudgetAllocationCMDP.optimum(BUDGET_D, BUDGET_T)
+    model = SACLagrangian("MlpPolicy", BudgetAllocationCMDP(BUDGET_T), cost_limit=BUDGET_D, lambda_update="relative",
+                          lambda_lr=1e-3, **FAST).learn(4000)
+    reward, cost = evaluate_budget_allocation(model)
+    assert abs(cost - BUDGET_D) <= 0.1 * BUDGET_D, cost
+    assert reward >= 0.9 * reward_star, reward
+    assert abs(model.lagrange_multiplier - lambda_star) <= 0.05, model.lagrange_multiplier
+
+
+def test_relative_dual_step_is_the_hand_computed_projected_step():
+    lag = LagrangeMultiplier(LagrangeConfig(lambda_init=0.5, lambda_lr=0.1, lambda_max=0.6, update="relative"))
+    lag.update(constraint_estimate=6.0, cost_limit=4.0)  # 0.5 + 0.1 (6 - 4) / 4 = 0.55
+    assert lag.value == pytest.approx(0.55)
+    lag.update(constraint_estimate=12.0, cost_limit=4.0)  # 0.55 + 0.2 = 0.75, projected to lambda_max 0.6
+    assert lag.value == pytest.approx(0.6)
+    for _ in range(10):
+        lag.update(constraint_estimate=0.0, cost_limit=4.0)  # - 0.1 per step, projected at 0
+    assert lag.value == 0.0
+    with pytest.raises(ValueError, match="must be > 0"):
+        lag.update(constraint_estimate=1.0, cost_limit=0.0)
+    with pytest.raises(ValueError, match='lambda_update="relative"'):
+        SACLagrangian("MlpPolicy", BudgetAllocationCMDP(4), cost_limit=0.0, lambda_update="relative")

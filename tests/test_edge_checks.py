@@ -9,9 +9,9 @@ import pytest
 from stable_baselines3 import SAC, TD3
 
 from evsafe.algos import TradeoffCMDP
-from evsafe.evaluation import evaluate_run
 from evsafe.training.builders import build_scenarios, load_model, saved_algorithm
 from evsafe.training.config import ExperimentConfig, save_config, with_overrides
+from evsafe.training.evaluate import evaluate_run
 from evsafe.training.run import make_env
 
 TINY = dict(data={"preset": "paper", "n_days": 6, "validation_days": 2},

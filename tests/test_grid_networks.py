@@ -232,7 +232,7 @@ def _csv_columns(columns):
 
 def test_network_base_load_hand_checked_against_the_csv():
     from evsafe.data import ScenarioSet
-    from evsafe.grid.network import base_load_kw
+    from evsafe.data.base_load import base_load_kw
 
     net = load_network("1-MV-semiurb--0-sw")
     day = ScenarioSet.default(seed=0, n_days=2, preset="stressed").train[0]  # daily normalisation, peak 0.59
@@ -259,9 +259,9 @@ def test_network_base_load_hand_checked_against_the_csv():
 
 
 def test_network_base_load_keeps_each_loads_annual_energy_under_annual_normalisation():
+    from evsafe.data.base_load import base_load_kw
     from evsafe.data.scenario import EVSessions, Scenario
     from evsafe.data.simbench_profiles import base_load_multiplier
-    from evsafe.grid.network import base_load_kw
 
     net = load_network("1-MV-rural--0-sw")
     z = np.zeros(24)
@@ -276,8 +276,9 @@ def test_network_base_load_keeps_each_loads_annual_energy_under_annual_normalisa
 
 def test_base_load_option_is_validated():
     from evsafe.data import ScenarioSet
+    from evsafe.data.base_load import resolve_base_load
     from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
-    from evsafe.grid.network import _BUILDERS, resolve_base_load
+    from evsafe.grid.network import _BUILDERS
 
     with pytest.raises(ValueError, match=r"EVChargingGridConfig.base_load must be one of \('auto', 'mix', 'network'\)"):
         EVChargingGridConfig(base_load="simbench")
@@ -309,8 +310,8 @@ def test_env_and_oracle_read_the_same_network_base_load():
         oracle_problem_from_env,
         problem_injections,
     )
+    from evsafe.data.base_load import base_load_kw
     from evsafe.envs.ev_charging_grid import EVChargingGridEnv
-    from evsafe.grid.network import base_load_kw
 
     rule = {"n_stations": 6, "chargers_per_station": 2, "placement": "spread"}
     env = EVChargingGridEnv(network="1-MV-rural--0-sw", n_days=2, stations=rule)

@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evsafe.evaluation import evaluate_run
 from evsafe.training.builders import build_scenarios, load_model
 from evsafe.training.config import ExperimentConfig, with_overrides
+from evsafe.training.evaluate import evaluate_run
 from evsafe.training.run import selection_score, train
 
 SMALL = dict(data={"preset": "paper", "n_days": 6, "validation_days": 2},

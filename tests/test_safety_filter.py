@@ -421,9 +421,9 @@ def test_yaml_section_and_cli_flags(tmp_path, capsys):
 
 
 def test_evaluation_takes_an_explicit_filter_config():
-    from evsafe.evaluation import run_filter_config
     from evsafe.safety import SafetyFilterConfig
     from evsafe.training.config import ExperimentConfig
+    from evsafe.training.evaluate import run_filter_config
 
     config = ExperimentConfig()
     assert run_filter_config(config, None) is None and run_filter_config(config, False) is None

@@ -47,18 +47,19 @@ def _square(x: int) -> dict:
 
 
 def test_failed_run_is_retried_once_then_reported(tmp_path):
-    config = _config(tmp_path, sacl={"cost_limit": -1.0, "cost_limit_fraction": None})  # SACLagrangian refuses a negative limit
+    # each value passes its own type rule, but SACLagrangian refuses the pair (a cap below the start)
+    config = _config(tmp_path, sacl={"lambda_init": 1.0, "lambda_max": 0.5})
     out = tmp_path / "res"
     reproduce(ReproduceOptions(seeds=1, beta_sweep=False, residual_base="none"), out_dir=out, base_config=config)
     runs = pd.read_csv(out / "runs.csv")
     failed = runs[runs["algo"] == "sacl"].iloc[0]
-    assert failed["status"] == "failed" and "cost_limit" in failed["error"]
+    assert failed["status"] == "failed" and "lambda_max" in failed["error"]
     table = pd.read_csv(out / "table1.csv").set_index("policy")
     assert table.loc["sacl", "failed"] == 1 and table.loc["sacl", "seeds"] == 0
     assert table.loc["sac", "seeds"] == 1 and table.loc["sac", "failed"] == 0
     assert "(1 failed)" in (out / "table1.md").read_text()
     # the reference policies ran in the workers' pool: the same totals as evaluated here, in-process
-    from evsafe.evaluation import evaluate_baseline
+    from evsafe.training.evaluate import evaluate_baseline
 
     for name in ("mpc", "rule_based"):
         direct = evaluate_baseline(name, config, safety_filter=False).totals

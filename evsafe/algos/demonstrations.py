@@ -22,14 +22,12 @@ oracle``) runs at the start of ``learn`` and is the same for all three algorithm
    frozen, so the reward (and SACL's cost) critics evaluate the cloned policy before the actor
    follows them.
 
-Plans are solved once per (scenario set, env config) and cached as ``.npz`` in a folder the
-caller names (a sweep shares one), so five seeds do not solve the oracle five times.
+The plans come from the oracle (:func:`evsafe.training.demonstrations.oracle_plans`, which reads
+the experiment's config): this module takes them as arrays.
 """
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -38,13 +36,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
-from evsafe import atomic
 from evsafe.envs import physics
-
-#: Sources of demonstrations (``train.demonstrations``).
-DEMONSTRATION_SOURCES = ("none", "oracle")
-_SESSION_FIELDS = ("station", "charger", "arrival_step", "departure_step", "e_arrival_kwh", "e_target_kwh",
-                   "capacity_kwh", "e_min_kwh", "e_max_kwh", "eta_ch", "eta_dis")
 
 
 class Demonstrations(NamedTuple):
@@ -102,40 +94,6 @@ def tracking_action(env: Any, charger_kw: np.ndarray) -> np.ndarray:
         trade = physics.greedy_trade_action(float(env._buy[env.t]), float(env._sell[env.t]))
         action = np.concatenate([action, np.full(env.n_trade_actions, trade)])
     return action.astype(np.float32)
-
-
-def oracle_plans(config: Any, scenarios: Any, cache_dir: str | Path | None = None) -> dict[int, np.ndarray]:
-    """The AC-safe oracle's charger powers (kW, ``(T, n_chargers)``) for every train day of
-    ``scenarios`` under the run's env config (``config``: an ``ExperimentConfig``), keyed by the
-    train-day index; read from / written to ``cache_dir`` when given."""
-    from evsafe.baselines import oracle
-    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
-    from evsafe.training.builders import reference_env_config
-
-    ref_config = reference_env_config(config)
-    days = scenarios.days("train")
-    path = None
-    if cache_dir is not None:
-        digest = hashlib.sha256(repr(ref_config).encode())
-        for day in days:  # every input of the day's LP
-            digest.update(day.name.encode())
-            for arr in (day.buy_aud_per_kwh, day.sell_aud_per_kwh, day.trade_aud_per_kwh, day.pv_kw,
-                        day.base_load_multiplier, *(getattr(day.sessions, f) for f in _SESSION_FIELDS)):
-                digest.update(np.ascontiguousarray(arr).tobytes())
-        path = Path(cache_dir) / f"oracle_plans_{digest.hexdigest()[:16]}.npz"
-        if path.exists():
-            with np.load(path) as f:
-                return {int(k.split("_")[1]): f[k] for k in f.files}
-    env = EVChargingGridEnv(config=ref_config, scenarios=scenarios)
-    policy = oracle()
-    plans = {}
-    for d in range(len(days)):
-        env.reset(options={"split": "train", "day": d})
-        policy.begin_day(env)
-        plans[d] = np.asarray(policy.schedules[-1].p_kw, dtype=float)
-    if path is not None:
-        atomic.write_with(path, lambda tmp: np.savez_compressed(tmp, **{f"day_{d}": p for d, p in plans.items()}))
-    return plans
 
 
 def collect_demonstrations(env: gym.Env, plans: dict[int, np.ndarray]) -> Demonstrations:

@@ -978,7 +978,7 @@ def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     and its per-load base load when its ``base_load`` is ``"network"``)."""
     import functools
 
-    from evsafe.grid.network import base_load_kw
+    from evsafe.data.base_load import base_load_kw
     from evsafe.grid.voltage import LinDistFlow
 
     base = env.unwrapped

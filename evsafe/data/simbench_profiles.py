@@ -23,7 +23,7 @@ then divided by its annual maximum so that its peak quarter-hour is 1.
 Per-load profiles (the SimBench networks' own base load, ``base_load: network``,
 docs/networks.md): :func:`load_profile_steps` gives any ``LoadProfile.csv`` profile per unit of
 its own annual mean active power, and :func:`mix_steps` the mix at annual mean 1, the reference
-a scenario's ``base_load_multiplier`` is read against (:func:`evsafe.grid.network.base_load_kw`).
+a scenario's ``base_load_multiplier`` is read against (:func:`evsafe.data.base_load.base_load_kw`).
 """
 
 from __future__ import annotations

@@ -67,11 +67,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from evsafe.data.base_load import BASE_LOADS, base_load_kw, resolve_base_load
 from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES, get_preset
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
 from evsafe.envs import physics
 from evsafe.envs.schedule import ChargerSchedule, build_charger_schedule
-from evsafe.grid.network import RadialNetwork, base_load_kw, resolve_base_load
+from evsafe.grid.network import RadialNetwork
 from evsafe.grid.stations import ChargerLayout, StationSpec
 from evsafe.grid.voltage import VOLTAGE_MODELS, VoltageModel, make_voltage_model
 
@@ -161,11 +162,11 @@ class EVChargingGridConfig:
             advance (see :data:`TOU_LOOKAHEAD_H`). Both look-aheads read future steps from
             ``Scenario.buy_ahead_aud_per_kwh`` (the TOU tariff itself; for a spot tariff its
             forecast, so the observation never shows a future spot price).
-        base_load: where each bus's base load comes from (:data:`evsafe.grid.network.BASE_LOADS`,
+        base_load: where each bus's base load comes from (:data:`evsafe.data.base_load.BASE_LOADS`,
             docs/networks.md): ``"mix"``: the network's nominal load x the scenario's
             ``base_load_multiplier[t]`` (the SimBench household/commercial mix on every bus);
             ``"network"``: each load's own SimBench load profile (its ``profile`` column) on the
-            scenario's SimBench day, at the mix's level (:func:`evsafe.grid.network.base_load_kw`);
+            scenario's SimBench day, at the mix's level (:func:`evsafe.data.base_load.base_load_kw`);
             ``"auto"`` (default): ``"network"`` on the SimBench nets (every load names a profile),
             ``"mix"`` on the others (case33bw, mv_oberrhein). The env's resolved choice is
             :attr:`EVChargingGridEnv.base_load`.
@@ -236,8 +237,6 @@ class EVChargingGridConfig:
             )
         if self.trading not in TRADING_MODES:
             raise ValueError(f"EVChargingGridConfig.trading must be one of {TRADING_MODES}, got {self.trading!r}")
-        from evsafe.grid.network import BASE_LOADS
-
         if not isinstance(self.base_load, str) or self.base_load not in BASE_LOADS:
             raise ValueError(f"EVChargingGridConfig.base_load must be one of {BASE_LOADS}, got {self.base_load!r}")
         if self.observation not in OBSERVATIONS:

@@ -140,6 +140,9 @@ DEFAULT_ENV: dict[str, Any] = {"voltage_model": "ac", "action_mode": "deadline_g
 SCENARIO_ENV_KEYS: frozenset[str] = frozenset(
     {"scenario_seed", "preset", "sessions_path", "prices_path", "solar_path", "n_days", "test_fraction"})
 
+#: Sources of demonstrations (``train.demonstrations``; :mod:`evsafe.training.demonstrations`).
+DEMONSTRATION_SOURCES: tuple[str, ...] = ("none", "oracle")
+
 #: The largest run seed (numpy's ``SeedSequence`` and SB3's ``set_random_seed`` take 32-bit seeds).
 MAX_SEED: int = 2**32 - 1
 
@@ -359,7 +362,6 @@ class ExperimentConfig:
         if not 0 <= self.train.energy_credit_aud_per_kwh < float("inf"):
             raise ValueError(f"train.energy_credit_aud_per_kwh must be a finite number >= 0, "
                              f"got {self.train.energy_credit_aud_per_kwh!r}")
-        from evsafe.algos.demonstrations import DEMONSTRATION_SOURCES
 
         if self.train.demonstrations not in DEMONSTRATION_SOURCES:
             raise ValueError(f"train.demonstrations must be one of {DEMONSTRATION_SOURCES}, "

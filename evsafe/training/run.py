@@ -537,11 +537,8 @@ def _demonstration_warm_start(config: ExperimentConfig, scenarios, run_dir: Path
     (``None`` for ``"none"``); its report lands in ``run.json`` once training starts."""
     if config.train.demonstrations == "none":
         return None
-    from evsafe.algos.demonstrations import (
-        DemonstrationWarmStart,
-        collect_demonstrations,
-        oracle_plans,
-    )
+    from evsafe.algos.demonstrations import DemonstrationWarmStart, collect_demonstrations
+    from evsafe.training.demonstrations import oracle_plans
 
     cache = config.train.demo_cache_dir or (run_dir.parent / "demonstration_cache")
     demos = collect_demonstrations(make_env(config, scenarios), oracle_plans(config, scenarios, cache_dir=cache))
