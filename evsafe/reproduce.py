@@ -36,8 +36,12 @@ Outputs in ``out_dir``::
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import math
 import os
+import pickle
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,9 +274,42 @@ def run_baseline(spec: BaselineSpec) -> dict[str, Any]:
     return {"label": spec.label, "totals": result.totals, "days": result.days}
 
 
+#: The file a finished sweep task leaves in its folder (the run folder, or the reference policy's
+#: tables folder): the task's digest and its result, so that a sweep started again with the same
+#: ``--out`` reuses it instead of training or evaluating again (:func:`_run_task`).
+SWEEP_RESULT = "sweep_result.pkl"
+
+
+def _task_digest(spec: RunSpec | BaselineSpec) -> str:
+    """A digest of everything that determines a task's result (its whole spec, config included)."""
+    return hashlib.sha256(json.dumps(dataclasses.asdict(spec), sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _task_folder(spec: RunSpec | BaselineSpec) -> Path:
+    return Path(spec.out_dir if isinstance(spec, BaselineSpec) else spec.run_dir)
+
+
 def _run_task(spec: RunSpec | BaselineSpec) -> dict[str, Any]:
-    """What the sweep's workers run: a reference-policy evaluation or a training run."""
-    return run_baseline(spec) if isinstance(spec, BaselineSpec) else _run_with_retry(spec)
+    """What the sweep's workers run: a reference-policy evaluation or a training run.
+
+    A task whose folder holds a :data:`SWEEP_RESULT` with the same digest (a finished task of an
+    earlier, interrupted sweep with the same settings) returns that result unchanged; a finished
+    task writes it (atomically) for the next time. Failed runs are not stored: they run again.
+    """
+    path = _task_folder(spec) / SWEEP_RESULT
+    digest = _task_digest(spec)
+    if path.exists():
+        try:
+            with path.open("rb") as f:
+                stored = pickle.load(f)
+            if stored.get("digest") == digest:
+                return stored["result"]
+        except (pickle.UnpicklingError, EOFError, AttributeError, KeyError, TypeError):
+            pass  # damaged or from another version: the task runs again
+    result = run_baseline(spec) if isinstance(spec, BaselineSpec) else _run_with_retry(spec)
+    if result.get("status", "ok") == "ok":
+        atomic.write_with(path, lambda tmp: tmp.write_bytes(pickle.dumps({"digest": digest, "result": result})))
+    return result
 
 
 def _run_with_retry(spec: RunSpec) -> dict[str, Any]:

@@ -19,6 +19,11 @@ S = TypeVar("S")
 BACKENDS: tuple[str, ...] = ("local", "ray")
 
 
+#: Ray's retries of a task whose worker process died (Ray's ``max_retries``; application errors are
+#: not retried by Ray: the sweep's own retry handles those).
+RAY_TASK_RETRIES: int = 2
+
+
 def map_runs(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], backend: str = "local", workers: int = 1,
              address: str | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """``[fn(spec) for spec in specs]`` on the chosen backend, in spec order.
@@ -61,7 +66,9 @@ def _map_ray(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], address: str
         else:
             ray.init(address=address, log_to_driver=False)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(fn)
+        # a worker that dies (killed, out of memory) is re-run by Ray itself; the tasks resume their
+        # run folders (evsafe.reproduce), so a retry continues from the run's last checkpoint
+        task = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(fn)
         return ray.get([task.remote(spec) for spec in specs])
     finally:
         if started_here:

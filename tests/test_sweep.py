@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pandas as pd
@@ -78,3 +79,32 @@ def test_ray_and_local_backends_write_identical_tables(tmp_path):
     assert (local / "table1.csv").read_bytes() == (ray_out / "table1.csv").read_bytes()
     runs = pd.read_csv(ray_out / "runs.csv")
     assert (runs["status"] == "ok").all() and len(runs) == 3
+
+
+def test_a_sweep_started_again_reuses_every_finished_task_and_writes_the_same_table(tmp_path, monkeypatch):
+    from evsafe import reproduce as reproduce_mod
+
+    config = _config(tmp_path)
+    out = tmp_path / "res"
+    # one worker, in this process, so that the counting below sees every task
+    options = ReproduceOptions(seeds=1, beta_sweep=False, filtered_training_seeds=0, residual_base="none", workers=1)
+    reproduce(options, out_dir=out, base_config=config)
+    first = (out / "table1.csv").read_bytes()
+    runs = pd.read_csv(out / "runs.csv")
+    # an interrupted sweep: one run lost its result (killed during its evaluation) and is unfinished
+    victim = out / runs["run_dir"].iloc[0]
+    (victim / reproduce_mod.SWEEP_RESULT).unlink()
+    status = json.loads((victim / "run.json").read_text())
+    (victim / "run.json").write_text(json.dumps({**status, "finished": False}))
+    calls = []
+    real_run_one, real_baseline = reproduce_mod.run_one, reproduce_mod.run_baseline
+    monkeypatch.setattr(reproduce_mod, "run_one", lambda spec: calls.append(spec.name) or real_run_one(spec))
+    monkeypatch.setattr(reproduce_mod, "run_baseline", lambda spec: calls.append(spec.label) or real_baseline(spec))
+    reproduce(options, out_dir=out, base_config=config)
+    assert calls == [victim.name]  # only the interrupted run ran again; every reference row was reused
+    assert (out / "table1.csv").read_bytes() == first
+    # other settings in the same folder are not mistaken for the finished ones
+    calls.clear()
+    other = _config(tmp_path, sacl={"learning_starts": 60})
+    reproduce(options, out_dir=out, base_config=other)
+    assert set(runs["run_dir"].map(lambda d: Path(d).name)) <= set(calls)  # every run trained again

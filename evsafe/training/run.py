@@ -573,12 +573,14 @@ def resume(run_dir: str | Path, progress_bar: bool = False) -> Path:
 
 
 def train_or_resume(config: ExperimentConfig, run_dir: str | Path) -> Path:
-    """The run folder's one owner for sweeps: a finished run is left as it is, an interrupted
-    run with a checkpoint is resumed, and anything else (no folder, or a run that died before
-    its first checkpoint) is trained from scratch into ``run_dir``."""
+    """The run folder's one owner for sweeps: a finished run of the same config is left as it is,
+    an interrupted one with a checkpoint is resumed, and anything else (no folder, a run that died
+    before its first checkpoint, or a folder that holds a run of other settings) is trained from
+    scratch into ``run_dir``."""
     run_dir = Path(run_dir)
     status_file = run_dir / "run.json"
-    if status_file.exists():
+    same_config = (run_dir / "config.yaml").exists() and load_config(run_dir / "config.yaml").to_dict() == config.to_dict()
+    if status_file.exists() and same_config:
         if json.loads(status_file.read_text()).get("finished", False):
             return run_dir
         if latest_checkpoint(run_dir) is not None:
