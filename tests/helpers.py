@@ -1,8 +1,25 @@
-"""Helpers shared by the test modules (hand-built days)."""
+"""Helpers shared by the test modules: hand-built days, a day's rollout, the tiny experiment config."""
 
 from __future__ import annotations
 
-from evsafe.data import EVSessions
+import numpy as np
+
+from evsafe.data import EVSessions, Scenario
+
+#: Steps of a hand-built day and their length (hours).
+N = 96
+DT = 0.25
+
+#: A tiny experiment (YAML mapping): small networks, a 1-day warm-up, the paper's 20 chargers and
+#: 5 days (4 train, 1 test), so a training episode takes about a second and the reference policies
+#: (MPC, AC oracle) stay quick.
+TINY = {
+    "data": {"preset": "paper", "n_days": 5, "validation_days": 1},
+    "train": {"episodes": 2, "eval_every_episodes": 1, "eval_days": 1, "checkpoint_every_episodes": 1,
+              "n_envs": 1},
+    "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 2000}
+              for a in ("sacl", "sac", "ddpg")},
+}
 
 
 def hand_sessions(rows, capacity_kwh: float = 60.0, e_min_kwh: float = 6.0, e_max_kwh: float = 54.0,
@@ -14,3 +31,49 @@ def hand_sessions(rows, capacity_kwh: float = 60.0, e_min_kwh: float = 6.0, e_ma
     return EVSessions(station=st, charger=ch, arrival_step=a, departure_step=d, e_arrival_kwh=e0, e_target_kwh=e1,
                       capacity_kwh=[capacity_kwh] * n, e_min_kwh=[e_min_kwh] * n, e_max_kwh=[e_max_kwh] * n,
                       eta_ch=[eta] * n, eta_dis=[eta] * n)
+
+
+def hand_scenario(name: str = "hand", base: float = 0.5) -> Scenario:
+    # a day on the paper's layout (PAPER_STATIONS): envs built from it take preset="paper", the
+    # layout a plain Scenario gets when no stations are given
+    """One day, 4 stations: TOU-like buy price, sinusoidal sell price, a PV bell, an evening
+    base-load bump; 7 EVs incl. two consecutive on one charger, one arriving at step 0 and
+    two staying to the end of the day (departure_step == 96)."""
+    h = np.arange(N) * DT
+    buy = np.where((h >= 17) & (h < 20), 0.34, 0.20)
+    sell = 0.05 + 0.08 * np.sin(h / 24 * 2 * np.pi)
+    pv = np.clip(np.sin((h - 6) / 12 * np.pi), 0, None)[:, None] * np.array([13.0, 13.0, 10.0, 13.0])
+    mult = base + 0.2 * np.exp(-(((h - 18) / 2) ** 2))
+    sessions = EVSessions(
+        station=[0, 0, 1, 2, 3, 3, 1],
+        charger=[0, 0, 1, 4, 2, 2, 0],
+        arrival_step=[0, 40, 30, 70, 10, 50, 60],
+        departure_step=[30, 96, 60, 90, 45, 96, 64],
+        e_arrival_kwh=[10.0, 20.0, 15.0, 30.0, 6.0, 12.0, 20.0],
+        e_target_kwh=[40.0, 45.0, 35.0, 50.0, 30.0, 54.0, 54.0],
+        capacity_kwh=[60.0, 60.0, 50.0, 60.0, 60.0, 60.0, 60.0],
+        e_min_kwh=[6.0, 6.0, 5.0, 6.0, 6.0, 6.0, 6.0],
+        e_max_kwh=[54.0, 54.0, 45.0, 54.0, 54.0, 54.0, 54.0],
+        eta_ch=[0.95, 0.95, 0.9, 0.95, 0.95, 0.95, 0.95],
+        eta_dis=[0.95, 0.95, 0.85, 0.95, 0.95, 0.95, 0.95],
+    )
+    return Scenario(name, DT, buy, sell, (buy + sell) / 2, pv, mult, sessions, EVSessions.empty())
+
+
+def run_day(env, actions, options=None, seed=0):
+    obs, info = env.reset(seed=seed, options=options)
+    out = {"obs": [obs], "reward": [], "info": []}
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out["obs"].append(obs)
+        out["reward"].append(r)
+        out["info"].append(info)
+        assert not trunc
+        if term:
+            break
+    assert term
+    return out
+
+
+def random_actions(env, seed, n=N):
+    return np.random.default_rng(seed).uniform(-1, 1, size=(n, env.action_space.shape[0])).astype(np.float32)

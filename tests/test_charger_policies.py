@@ -11,7 +11,7 @@ from evsafe.algos import SACLagrangian
 from evsafe.algos.charger_policies import SharedChargerSACLagrangianPolicy, SharedChargerSACPolicy
 from evsafe.algos.extractors import env_layout_kwargs
 from evsafe.envs import EVChargingGridEnv
-from tests.test_env_ev_charging_grid import hand_scenario
+from tests.helpers import hand_scenario
 
 
 @pytest.fixture(scope="module")

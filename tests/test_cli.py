@@ -13,19 +13,9 @@ import yaml
 
 from evsafe.cli import main
 from evsafe.training.config import ExperimentConfig, load_config
+from tests.helpers import TINY
 
 REPO = Path(__file__).resolve().parents[1]
-
-#: Small networks and a 1-day warm-up so a training episode takes about a second.
-TINY = {
-    # the paper's 20 chargers and 5 days (4 train, 1 test): the reference policies (MPC, AC oracle) stay quick
-    "data": {"preset": "paper", "n_days": 5, "validation_days": 1},
-    "train": {"episodes": 2, "eval_every_episodes": 1, "eval_days": 1, "checkpoint_every_episodes": 1,
-              "n_envs": 1},
-    "algos": {a: {"learning_starts": 48, "batch_size": 32, "net_arch": [32, 32], "buffer_size": 2000}
-              for a in ("sacl", "sac", "ddpg")},
-}
-
 
 @pytest.fixture
 def tiny_config(tmp_path) -> Path:

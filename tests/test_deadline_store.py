@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from evsafe.envs import EnergyCreditReward, EVChargingGridEnv, physics
-from tests.test_env_ev_charging_grid import hand_scenario, random_actions, run_day
+from tests.helpers import hand_scenario, random_actions, run_day
 
 
 @pytest.fixture(scope="module")

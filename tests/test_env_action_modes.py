@@ -9,7 +9,7 @@ from stable_baselines3.common.env_checker import check_env
 
 from evsafe.envs import physics
 from evsafe.envs.ev_charging_grid import TOU_LOOKAHEAD_H, EVChargingGridEnv
-from tests.test_env_ev_charging_grid import hand_scenario, random_actions, run_day
+from tests.helpers import hand_scenario, random_actions, run_day
 
 
 @pytest.fixture(scope="module")

@@ -12,60 +12,12 @@ from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv
 from evsafe.grid import PAPER_STATIONS, ChargerLayout, StationSpec
 from evsafe.grid.network import RadialNetwork, case33bw
 from evsafe.grid.voltage import LinDistFlow, PandapowerAC
-
-N = 96
-DT = 0.25
-
-
-def hand_scenario(name: str = "hand", base: float = 0.5) -> Scenario:
-    # a day on the paper's layout (PAPER_STATIONS): envs built from it take preset="paper", the
-    # layout a plain Scenario gets when no stations are given
-    """One day, 4 stations: TOU-like buy price, sinusoidal sell price, a PV bell, an evening
-    base-load bump; 7 EVs incl. two consecutive on one charger, one arriving at step 0 and
-    two staying to the end of the day (departure_step == 96)."""
-    h = np.arange(N) * DT
-    buy = np.where((h >= 17) & (h < 20), 0.34, 0.20)
-    sell = 0.05 + 0.08 * np.sin(h / 24 * 2 * np.pi)
-    pv = np.clip(np.sin((h - 6) / 12 * np.pi), 0, None)[:, None] * np.array([13.0, 13.0, 10.0, 13.0])
-    mult = base + 0.2 * np.exp(-(((h - 18) / 2) ** 2))
-    sessions = EVSessions(
-        station=[0, 0, 1, 2, 3, 3, 1],
-        charger=[0, 0, 1, 4, 2, 2, 0],
-        arrival_step=[0, 40, 30, 70, 10, 50, 60],
-        departure_step=[30, 96, 60, 90, 45, 96, 64],
-        e_arrival_kwh=[10.0, 20.0, 15.0, 30.0, 6.0, 12.0, 20.0],
-        e_target_kwh=[40.0, 45.0, 35.0, 50.0, 30.0, 54.0, 54.0],
-        capacity_kwh=[60.0, 60.0, 50.0, 60.0, 60.0, 60.0, 60.0],
-        e_min_kwh=[6.0, 6.0, 5.0, 6.0, 6.0, 6.0, 6.0],
-        e_max_kwh=[54.0, 54.0, 45.0, 54.0, 54.0, 54.0, 54.0],
-        eta_ch=[0.95, 0.95, 0.9, 0.95, 0.95, 0.95, 0.95],
-        eta_dis=[0.95, 0.95, 0.85, 0.95, 0.95, 0.95, 0.95],
-    )
-    return Scenario(name, DT, buy, sell, (buy + sell) / 2, pv, mult, sessions, EVSessions.empty())
+from tests.helpers import DT, N, hand_scenario, random_actions, run_day
 
 
 @pytest.fixture(scope="module")
 def scenario() -> Scenario:
     return hand_scenario()
-
-
-def run_day(env, actions, options=None, seed=0):
-    obs, info = env.reset(seed=seed, options=options)
-    out = {"obs": [obs], "reward": [], "info": []}
-    for a in actions:
-        obs, r, term, trunc, info = env.step(a)
-        out["obs"].append(obs)
-        out["reward"].append(r)
-        out["info"].append(info)
-        assert not trunc
-        if term:
-            break
-    assert term
-    return out
-
-
-def random_actions(env, seed, n=N):
-    return np.random.default_rng(seed).uniform(-1, 1, size=(n, env.action_space.shape[0])).astype(np.float32)
 
 
 # --- API, spaces, checkers ------------------------------------------------------------------

@@ -7,7 +7,7 @@ import pytest
 
 from evsafe.algos import CostPenaltyReward
 from evsafe.envs import EnergyCreditReward, EVChargingGridEnv
-from tests.test_env_ev_charging_grid import hand_scenario, random_actions, run_day
+from tests.helpers import hand_scenario, random_actions, run_day
 
 
 @pytest.fixture(scope="module")

@@ -392,7 +392,7 @@ def test_yaml_section_and_cli_flags(tmp_path, capsys):
 
     from evsafe.cli import main
     from evsafe.training.config import load_config
-    from tests.test_cli import TINY
+    from tests.helpers import TINY
 
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"safety_filter": {"margin_pu": 0.5}}))

@@ -9,7 +9,7 @@ import yaml
 from evsafe.cli import main
 from evsafe.training.config import ExperimentConfig, load_config
 from evsafe.tuning import OBJECTIVE_COST_WEIGHT, TuneOptions, objective_value, trial_config
-from tests.test_cli import TINY
+from tests.helpers import TINY
 
 pytest.importorskip("optuna")
 

@@ -53,12 +53,10 @@ for every state for ``"episode"`` (then ``lambda(s)`` rises or falls everywhere 
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
 from collections import deque
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import nullcontext
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -83,6 +81,14 @@ from evsafe.algos.buffers import (
     CostReplayBufferSamples,
     read_costs,
 )
+from evsafe.algos.fast_update import (
+    frozen,
+    fused_adam_available,
+    lerp_,
+    set_entropy_gradient,
+    trainable_params_except,
+    with_fused_adam,
+)
 from evsafe.algos.lagrange import (
     DEFAULT_LAMBDA_INIT,
     DEFAULT_LAMBDA_LR,
@@ -105,59 +111,6 @@ CONSTRAINT_ESTIMATES = ("episode", "critic")
 EPISODE_ENDS = ("terminated", "truncated")
 
 
-def _trainable_params_except(modules: tuple[th.nn.Module, ...], keep: th.nn.Module) -> list[th.nn.Parameter]:
-    """Parameters of ``modules`` that require gradients, without those that also belong to ``keep``."""
-    kept = {id(p) for p in keep.parameters()}
-    return [p for m in modules for p in m.parameters() if p.requires_grad and id(p) not in kept]
-
-
-@contextmanager
-def _frozen(params: list[th.nn.Parameter]) -> Iterator[None]:
-    """Temporarily stop autograd from computing the gradients of ``params``.
-
-    The actor loss differentiates through the critics only to reach the actor; the critics'
-    parameter gradients would be discarded by their next ``zero_grad()`` anyway (as in SB3's SAC),
-    so skipping them changes no number and saves the weight-gradient part of their backward pass.
-    ``params`` comes from :func:`_trainable_params_except` (a features extractor shared with the
-    actor stays trainable).
-    """
-    for p in params:
-        p.requires_grad_(False)
-    try:
-        yield
-    finally:
-        for p in params:
-            p.requires_grad_(True)
-
-
-def _lerp_(targets: list[th.Tensor], sources: list[th.Tensor], tau: float) -> None:
-    """Polyak averaging ``target <- (1 - tau) target + tau source`` of many tensors in one call.
-
-    Same update as SB3's ``polyak_update`` (which loops over the tensors in Python), through
-    PyTorch's multi-tensor ``lerp`` when available.
-    """
-    if len(targets) != len(sources):
-        raise ValueError(f"{len(sources)} source tensors for {len(targets)} targets")
-    with th.no_grad():
-        if hasattr(th, "_foreach_lerp_"):
-            th._foreach_lerp_(targets, sources, tau)
-        else:  # pragma: no cover - older PyTorch
-            for target, source in zip(targets, sources, strict=True):
-                target.lerp_(source, tau)
-
-
-@functools.cache
-def _fused_adam_available(device_type: str) -> bool:
-    """Whether ``torch.optim.Adam(fused=True)`` steps on ``device_type`` (CPU needs PyTorch >= 2.4)."""
-    try:
-        param = th.zeros(1, device=device_type, requires_grad=True)
-        param.grad = th.zeros_like(param)
-        th.optim.Adam([param], fused=True).step()
-    except (RuntimeError, TypeError, ValueError):
-        return False
-    return True
-
-
 class SACLagrangian(SAC):
     """SAC with a cost critic and a Lagrange multiplier (the paper's SACL, section IV).
 
@@ -169,7 +122,9 @@ class SACLagrangian(SAC):
     reward and cost sums with one discount, so ``gamma_c`` must equal ``gamma``). The cost critic
     shares SAC's ``learning_rate`` schedule, ``tau`` and ``target_update_interval``. Adam / AdamW
     policy optimisers use PyTorch's fused implementation where the device supports it (same update,
-    fewer kernel calls) unless ``policy_kwargs["optimizer_kwargs"]`` sets ``fused`` or ``foreach``.
+    fewer kernel calls) unless ``policy_kwargs["optimizer_kwargs"]`` sets ``fused`` or ``foreach``;
+    that and the other speed-only mechanics live in :mod:`evsafe.algos.fast_update`, behind
+    ``fast_update``.
 
     :param cost_limit: ``d`` of eq. (19), in the env's cost units summed over one episode (>= 0).
         Required (``None`` raises).
@@ -195,6 +150,10 @@ class SACLagrangian(SAC):
     :param lambda_update_interval: dual step every this many gradient steps (k >= 1)
     :param lambda_warmup_steps: no dual step before this many env steps (``num_timesteps``)
     :param rescale_actor_loss: divide the actor loss by ``1 + lambda`` (keeps its scale bounded)
+    :param fast_update: ``True`` (default): the speed-only mechanics of :mod:`evsafe.algos.fast_update`
+        (fused Adam, frozen critic weights in the actor step, one multi-tensor Polyak call, the
+        temperature gradient set directly); ``False``: the plain PyTorch / SB3 operations, the same
+        update up to float rounding
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -255,6 +214,7 @@ class SACLagrangian(SAC):
         lambda_update_interval: int = 1,
         lambda_warmup_steps: int = 0,
         rescale_actor_loss: bool = False,
+        fast_update: bool = True,
         _init_setup_model: bool = True,
     ):
         if n_steps < 1:
@@ -319,6 +279,7 @@ class SACLagrangian(SAC):
         self.lambda_update_interval = lambda_update_interval
         self.lambda_warmup_steps = lambda_warmup_steps
         self.rescale_actor_loss = rescale_actor_loss
+        self.fast_update = fast_update
         # Per-episode cost sums of finished training episodes and running sums / lengths per env.
         self.ep_cost_buffer: deque[float] | None = None
         self._running_episode_cost: np.ndarray | None = None
@@ -362,25 +323,18 @@ class SACLagrangian(SAC):
             raise ValueError(f"lambda_warmup_steps must be an int >= 0, got {self.lambda_warmup_steps!r}")
 
     def _policy_kwargs_for_device(self) -> dict[str, Any]:
-        """``policy_kwargs`` with ``optimizer_kwargs["fused"] = True`` where that is supported and not overridden.
+        """``policy_kwargs`` with fused Adam where supported and ``fast_update`` (:func:`~evsafe.algos.fast_update.with_fused_adam`).
 
         Only the policy built now gets it (``self.policy_kwargs`` is saved unchanged), so a model
         saved on one device and loaded on another decides again.
         """
-        policy_kwargs = dict(self.policy_kwargs)
-        optimizer_class = policy_kwargs.get("optimizer_class", th.optim.Adam)
-        optimizer_kwargs = dict(policy_kwargs.get("optimizer_kwargs") or {})
-        if (
-            optimizer_class in (th.optim.Adam, th.optim.AdamW)
-            and not {"fused", "foreach", "differentiable"} & optimizer_kwargs.keys()
-            and _fused_adam_available(self.device.type)
-        ):
-            policy_kwargs["optimizer_kwargs"] = {**optimizer_kwargs, "fused": True}
-        return policy_kwargs
+        return with_fused_adam(self.policy_kwargs, self.device.type) if self.fast_update else dict(self.policy_kwargs)
 
     def _setup_model(self) -> None:
         self._validate_constraint_settings()
-        fused = {"fused": True} if _fused_adam_available(self.device.type) else {}
+        if not isinstance(self.fast_update, bool):
+            raise ValueError(f"fast_update must be true or false, got {self.fast_update!r}")
+        fused = {"fused": True} if self.fast_update and fused_adam_available(self.device.type) else {}
         lagrange_config = LagrangeConfig(
             lambda_init=self.lambda_init,
             lambda_lr=self.lambda_lr,
@@ -439,7 +393,7 @@ class SACLagrangian(SAC):
             [*self.critic.parameters(), *self.cost_critic.parameters()],
             [*self.critic_target.parameters(), *self.cost_critic_target.parameters()],
         )
-        self._actor_step_frozen = _trainable_params_except((self.critic, self.cost_critic), keep=self.actor)
+        self._actor_step_frozen = trainable_params_except((self.critic, self.cost_critic), keep=self.actor)
 
     # ------------------------------------------------------------ properties
     @property
@@ -560,7 +514,7 @@ class SACLagrangian(SAC):
             #    i.e. maximise V_soft (eq. (17)) - lambda J_c, with lambda (or lambda(s)) held fixed (detached).
             lam = self._multiplier(data.observations)
             lam_fixed = lam.detach()
-            with _frozen(self._actor_step_frozen):  # gradients flow to the actor only
+            with frozen(self._actor_step_frozen) if self.fast_update else nullcontext():  # gradients flow to the actor only
                 q_pi = th.min(th.cat(self.critic(data.observations, actions_pi), dim=1), dim=1, keepdim=True).values
                 qc_pi = self.policy.cost_value(data.observations, actions_pi)  # the same a ~ pi(s) as for Q_soft
             actor_loss = ent_coef * log_prob - q_pi + lam_fixed * qc_pi
@@ -571,7 +525,10 @@ class SACLagrangian(SAC):
 
             # 5. target networks (Polyak averaging, SAC's tau and interval)
             if gradient_step % self.target_update_interval == 0:
-                _lerp_(target_params, online_params, self.tau)
+                if self.fast_update:
+                    lerp_(target_params, online_params, self.tau)
+                else:
+                    polyak_update(online_params, target_params, self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
             # 6. dual step on eq. (20): lambda <- proj_[0, lambda_max](lambda + lr (J_c - d)) (or PID), or one
@@ -610,16 +567,20 @@ class SACLagrangian(SAC):
     def _entropy_coefficient_step(self, log_prob: th.Tensor, stats: dict[str, list[th.Tensor]]) -> th.Tensor:
         """SAC's temperature update; returns the detached alpha for this gradient step.
 
-        Loss ``-log(alpha) (log pi + H_target)`` averaged over the batch, as in SB3; its gradient
-        ``-mean(log pi + H_target)`` is set directly (the same number as autograd, without its overhead).
+        Loss ``-log(alpha) (log pi + H_target)`` averaged over the batch, as in SB3 (with
+        ``fast_update`` its gradient is set directly, :func:`~evsafe.algos.fast_update.set_entropy_gradient`).
         """
         if self.ent_coef_optimizer is None or self.log_ent_coef is None:
             return self.ent_coef_tensor
         ent_coef = th.exp(self.log_ent_coef.detach())
         assert isinstance(self.target_entropy, float)
-        grad = -(log_prob.detach() + self.target_entropy).mean()
-        self.log_ent_coef.grad = grad.expand_as(self.log_ent_coef).clone()
-        stats["ent_coef_loss"].append((self.log_ent_coef.detach() * grad).mean())
+        if self.fast_update:
+            stats["ent_coef_loss"].append(set_entropy_gradient(self.log_ent_coef, log_prob, self.target_entropy))
+        else:
+            ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            stats["ent_coef_loss"].append(ent_coef_loss.detach())
         self.ent_coef_optimizer.step()
         return ent_coef
 
@@ -730,7 +691,7 @@ class SACLagrangian(SAC):
         """SB3's ``set_parameters``; then optimisers saved as ``fused`` fall back to the plain Adam step where
         this PyTorch / device cannot run the fused kernel (e.g. a CPU model saved with PyTorch >= 2.4, loaded with 2.3)."""
         super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
-        if _fused_adam_available(self.device.type):
+        if fused_adam_available(self.device.type):
             return
         optimizers = [self.actor.optimizer, self.critic.optimizer, self.cost_critic.optimizer, self.ent_coef_optimizer, self.lagrange.optimizer]
         for optimizer in optimizers:

@@ -156,6 +156,7 @@ HYPERPARAMETER_RULES: dict[str, Rule] = {
     "lambda_update_interval": integer(1),
     "lambda_warmup_steps": integer(0),
     "rescale_actor_loss": boolean(),
+    "fast_update": boolean(),
 }
 
 
