@@ -9,6 +9,7 @@
     evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed|stressed_spot] [--workers N] [--backend local|ray] [--out DIR]
                      [--no-safety-filter] [--filtered-training-seeds N] [--residual-base mpc|none|...]
     evsafe tune --algo sacl|sac|ddpg [--trials N] [--budget DAYS] [--seed N] [--config FILE] [--out DIR]
+    evsafe config [--config FILE] [--algo A] [--preset P]   # print every resolved setting as YAML
 
 ``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
 ``evaluate`` / ``baseline`` changes it) with LinDistFlow's VVN / VVA beside. ``--preset`` picks the
@@ -97,7 +98,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar over the test days")
 
     p = sub.add_parser("reproduce", help="the Table I sweep: SACL, SAC, DDPG over seeds plus the reference policies")
-    p.add_argument("--config", help="experiment YAML (default: the built-in settings = experiments/table1.yaml)")
+    p.add_argument("--config", help="experiment YAML of the settings it changes (default: the built-in settings; evsafe config prints them)")
     p.add_argument("--quick", action="store_true", help="small budget that finishes in minutes")
     p.add_argument("--seeds", type=int, help="number of seeds per algorithm")
     p.add_argument("--workers", type=int,
@@ -126,6 +127,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the sampler and of every trial's run")
     p.add_argument("--config", help="base experiment YAML (default: the built-in settings)")
     p.add_argument("--out", help="study folder (default: runs/tune_<algo>); an existing study resumes")
+
+    p = sub.add_parser("config", help="print every setting of the built-in (or --config) experiment as YAML")
+    p.add_argument("--config", help="experiment YAML that changes some settings (default: none, the built-in ones)")
+    p.add_argument("--algo", choices=ALGOS, help="the run's algorithm (default: the config's, else sacl)")
+    _add_preset(p)
     return parser
 
 
@@ -231,12 +237,20 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_config(args: argparse.Namespace) -> int:
+    import yaml
+
+    print(yaml.safe_dump(_config(args).to_dict(), sort_keys=False), end="")
+    return 0
+
+
 COMMANDS = {
     "train": _cmd_train,
     "evaluate": _cmd_evaluate,
     "baseline": _cmd_baseline,
     "reproduce": _cmd_reproduce,
     "tune": _cmd_tune,
+    "config": _cmd_config,
 }
 
 

@@ -74,7 +74,7 @@ FILTERED_TRAINING_SEEDS = 1
 #: Suffix of a policy's row behind the safety filter.
 FILTER_SUFFIX = "+filter"
 
-#: ``--quick``: what changes from the built-in full configuration (experiments/table1.yaml)
+#: ``--quick``: what changes from the built-in full configuration (``evsafe config`` prints it)
 #: so the sweep finishes in minutes on a laptop (same method, smaller budget):
 #: 20 training days per run, a 2-day random warm-up, a held-out evaluation every 5 days (Fig. 5), one seed;
 #: a residual learner's actor is held for the first 4 days (a fifth of the run, as 40 of the full 200).

@@ -130,8 +130,16 @@ def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     assert limits[0.0] < limits[1.0]
 
 
-def test_experiments_table1_yaml_is_the_builtin_default():
+def test_experiments_table1_yaml_is_the_builtin_default(capsys):
     assert load_config(REPO / "experiments" / "table1.yaml") == ExperimentConfig()
+    # the defaults live in one place: the YAML names nothing, `evsafe config` prints them all
+    assert yaml.safe_load((REPO / "experiments" / "table1.yaml").read_text()) == {}
+    capsys.readouterr()
+    assert main(["config", "--algo", "sac"]) == 0
+    printed = yaml.safe_load(capsys.readouterr().out)
+    from evsafe.training.config import config_from_dict
+
+    assert config_from_dict(printed, source="evsafe config") == ExperimentConfig(algo="sac")
 
 
 def test_wrong_algo_name(capsys):
