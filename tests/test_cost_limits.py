@@ -40,7 +40,7 @@ def test_explicit_budget_and_validation(scenarios):
         with_overrides(ExperimentConfig(), algo_params={"sacl": {"cost_limit": 2.5}})
     with pytest.raises(ValueError, match="exactly one of cost_limit"):
         with_overrides(ExperimentConfig(), algo_params={"sacl": {"cost_limit_fraction": None}})
-    with pytest.raises(ValueError, match="cost_limit_fraction must be a finite number"):
+    with pytest.raises(ValueError, match=r"algos\.sacl\.cost_limit_fraction: expected a finite number >= 0, or null, got -0\.1"):
         with_overrides(ExperimentConfig(), algo_params={"sacl": {"cost_limit_fraction": -0.1}})
 
 

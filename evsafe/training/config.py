@@ -439,9 +439,6 @@ class ExperimentConfig:
             validate_algo_params(algo, params, where=f"algos.{algo}")
             if algo == "sacl":
                 _check_cost_limit(params)
-            mu = params.get("cost_penalty_mu", 0.0)
-            if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not 0 <= mu < float("inf"):
-                raise ValueError(f"algos.{algo}.cost_penalty_mu must be a finite number >= 0, got {mu!r}")
 
     @property
     def spec(self) -> AlgoSpec:
@@ -524,9 +521,6 @@ def _check_cost_limit(params: Mapping[str, Any]) -> None:
         raise ValueError("algos.sacl: set exactly one of cost_limit (the daily safety-cost budget d) and "
                          f"cost_limit_fraction (d as a fraction of uncontrolled charging's), got cost_limit={limit!r}, "
                          f"cost_limit_fraction={fraction!r}")
-    if fraction is not None and (isinstance(fraction, bool) or not isinstance(fraction, (int, float))
-                                 or not 0 <= fraction < float("inf")):
-        raise ValueError(f"algos.sacl.cost_limit_fraction must be a finite number >= 0, got {fraction!r}")
 
 
 def algo_class(algo: str):
