@@ -47,6 +47,7 @@ def test_stock_ddpg_runs_unchanged_on_wrapped_env():
     np.testing.assert_allclose(buf.rewards[:n, 0], -((a - 1) ** 2) - 2.0 * (a + 1), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_stock_sac_with_penalty_mu_equal_lambda_star_reaches_constrained_optimum():
     # Per step, max_a -(a - 1)^2 - mu (a + 1) is at a = 1 - mu / 2: with mu = lambda* = 2 the penalty
     # method hits the constrained optimum a* = 0 of limit d = 10 (episode cost 10), cf. the SACL tests.

@@ -61,6 +61,7 @@ def stock_sac_cost() -> float:
     return evaluate_episode_cost(model)
 
 
+@pytest.mark.slow
 def test_sac_lagrangian_meets_limit_where_stock_sac_does_not(stock_sac_cost: float):
     model = SACLagrangian("MlpPolicy", TradeoffCMDP(T), cost_limit=TIGHT_LIMIT, **COMMON).learn(STEPS)
     sacl_cost = evaluate_episode_cost(model)
@@ -72,6 +73,7 @@ def test_sac_lagrangian_meets_limit_where_stock_sac_does_not(stock_sac_cost: flo
     assert model.lagrange_multiplier > 0.5  # rose from lambda_init = 0
 
 
+@pytest.mark.slow
 def test_pid_lagrangian_converges_to_analytic_multiplier(stock_sac_cost: float):
     model = SACLagrangian(
         "MlpPolicy", TradeoffCMDP(T), cost_limit=TIGHT_LIMIT, lambda_update="pid", pid_kp=0.05, pid_ki=0.002, **COMMON
@@ -117,6 +119,7 @@ def test_critic_budget_warns_when_episodes_end_otherwise_than_declared():
         model.learn(2 * T)
 
 
+@pytest.mark.slow
 def test_critic_constraint_estimate_meets_limit():
     model = SACLagrangian(
         "MlpPolicy",
@@ -208,6 +211,7 @@ def test_budget_allocation_optimum_is_the_hand_computed_threshold_rule():
     assert always_cost == BUDGET_T
 
 
+@pytest.mark.slow
 def test_relative_dual_step_reaches_the_constrained_optimum_where_adam_oscillates():
     # Measured (4,000 steps, seeds 0-3, 100 evaluation episodes; docs/tuning.md): lambda_update="relative",
     # lr 1e-3 ended within 10 % of the optimum's reward and the limit in 3 of 4 seeds at T = 96 (seed 0:

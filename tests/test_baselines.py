@@ -66,6 +66,7 @@ def test_oracle_charges_in_the_cheap_window():
     assert pol.schedules[0].objective_aud == pytest.approx(expected, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_relaxed_exclusivity_is_enforced_when_burning_energy_pays():
     # Negative wholesale price and a PV surplus: charging and discharging at once would burn the
     # surplus; the oracle must add binaries and still replay through the env (which cannot do both).
@@ -94,6 +95,7 @@ def default_results():
     return res, orc
 
 
+@pytest.mark.slow
 def test_oracle_bounds_and_replay(default_results):
     res, orc = default_results
     cost = {k: r.totals["cost_aud"] for k, r in res.items()}

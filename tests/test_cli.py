@@ -89,6 +89,7 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path, tiny_config, monkey
     assert model.replay_buffer.size() == 192
 
 
+@pytest.mark.slow
 def test_reproduce_quick_writes_table_and_figures(tmp_path, tiny_config):
     out = tmp_path / "results"
     assert main(["reproduce", "--quick", "--config", str(tiny_config), "--episodes", "1", "--seeds", "1",
@@ -183,6 +184,7 @@ def test_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert "not an evsafe run folder" in _error(capsys)
 
 
+@pytest.mark.slow
 def test_compare_notebook_runs_on_a_quick_sweep(tmp_path, tiny_config, monkeypatch):
     nbformat = pytest.importorskip("nbformat", reason="the dev extra (nbformat, nbclient) is not installed")
     nbclient = pytest.importorskip("nbclient", reason="the dev extra (nbformat, nbclient) is not installed")

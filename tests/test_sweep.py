@@ -47,6 +47,7 @@ def _square(x: int) -> dict:
     return {"x": x * x}
 
 
+@pytest.mark.slow
 def test_failed_run_is_retried_once_then_reported(tmp_path):
     # each value passes its own type rule, but SACLagrangian refuses the pair (a cap below the start)
     config = _config(tmp_path, sacl={"lambda_init": 1.0, "lambda_max": 0.5})
@@ -69,6 +70,7 @@ def test_failed_run_is_retried_once_then_reported(tmp_path):
     assert (out / "baselines" / "mpc").is_dir() and (out / "baselines" / "rule_based+filter").is_dir()
 
 
+@pytest.mark.slow
 def test_ray_and_local_backends_write_identical_tables(tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
     config = _config(tmp_path)
@@ -81,6 +83,7 @@ def test_ray_and_local_backends_write_identical_tables(tmp_path):
     assert (runs["status"] == "ok").all() and len(runs) == 3
 
 
+@pytest.mark.slow
 def test_a_sweep_started_again_reuses_every_finished_task_and_writes_the_same_table(tmp_path, monkeypatch):
     from evsafe import reproduce as reproduce_mod
 
