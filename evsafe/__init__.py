@@ -19,6 +19,7 @@ if ENV_ID not in gym.registry:
 def __getattr__(name: str):
     # Lazy access to the evaluation entry point so `import evsafe` stays light.
     if name == "evaluate":
+        # lazy: `import evsafe` only registers the env, without torch / pandapower
         from evsafe.evaluation import evaluate
 
         return evaluate

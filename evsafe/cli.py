@@ -30,6 +30,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import yaml
+
+import evsafe.reproduce  # the module: its reproduce() is looked up at call time (tests replace it)
 from evsafe.data.presets import PRESET_NAMES
 from evsafe.evaluation import BASELINE_POLICIES
 from evsafe.grid.network import NETWORK_NAMES
@@ -41,6 +44,9 @@ from evsafe.training.config import (
     load_config,
     with_overrides,
 )
+from evsafe.training.evaluate import evaluate_baseline, evaluate_run
+from evsafe.training.run import resume, train
+from evsafe.tuning import TuneOptions, tune
 
 
 class _Parser(argparse.ArgumentParser):
@@ -164,8 +170,6 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from evsafe.training.run import resume, train
-
     if args.resume:
         run_dir = resume(args.resume, progress_bar=not args.no_progress)
     else:
@@ -184,8 +188,6 @@ def _next_run_dir(root: Path, stem: str) -> Path:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from evsafe.training.evaluate import evaluate_run
-
     _, out = evaluate_run(args.model, voltage_model=args.voltage_model, out_dir=args.out,
                           progress=not args.no_progress, safety_filter=args.safety_filter)
     print((out / "table.md").read_text().rstrip())
@@ -194,8 +196,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_baseline(args: argparse.Namespace) -> int:
-    from evsafe.training.evaluate import evaluate_baseline
-
     config = _config(args)
     filtered = args.safety_filter if args.safety_filter is not None else config.safety_filter.enabled
     name = args.policy + ("+filter" if filtered else "")
@@ -208,25 +208,21 @@ def _cmd_baseline(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from evsafe.reproduce import ReproduceOptions, reproduce
-
     base = load_config(args.config) if args.config else None
     # --workers left out: ReproduceOptions' default (the cores available) applies
     workers = {} if args.workers is None else {"workers": args.workers}
-    options = ReproduceOptions(
+    options = evsafe.reproduce.ReproduceOptions(
         quick=args.quick, seeds=args.seeds, backend=args.backend, address=args.address,
         episodes=args.episodes, beta_sweep=not args.no_beta_sweep, data_dir=args.data_dir, preset=args.preset,
         progress=not args.no_progress, safety_filter=not args.no_safety_filter,
         filtered_training_seeds=args.filtered_training_seeds, residual_base=args.residual_base, **workers,
     )
-    table = reproduce(options, out_dir=Path(args.out), base_config=base)
+    table = evsafe.reproduce.reproduce(options, out_dir=Path(args.out), base_config=base)
     print(table)
     return 0
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from evsafe.tuning import TuneOptions, tune
-
     base = load_config(args.config) if args.config else None
     out = Path(args.out) if args.out else Path("runs") / f"tune_{args.algo}"
     study = tune(TuneOptions(algo=args.algo, trials=args.trials, budget_days=args.budget, seed=args.seed),
@@ -238,8 +234,6 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_config(args: argparse.Namespace) -> int:
-    import yaml
-
     print(yaml.safe_dump(_config(args).to_dict(), sort_keys=False), end="")
     return 0
 

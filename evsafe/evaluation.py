@@ -54,9 +54,14 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
 
 from evsafe import atomic
 from evsafe.baselines import REFERENCE_POLICY_NAMES, reference_policy
+from evsafe.envs import physics
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+from evsafe.grid.voltage import LinDistFlow
+from evsafe.safety import SafetyFilter, filter_config
 
 #: Day-row metric columns, in report order.
 DAY_METRICS: tuple[str, ...] = (
@@ -72,7 +77,6 @@ class DayPolicy(Protocol):
 
     def begin_day(self, env: Any) -> None:
         """Called after every ``reset``; ``env`` is the unwrapped :class:`EVChargingGridEnv`."""
-
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action of the current step, shape ``(n_chargers + n_stations,)``."""
 
@@ -193,8 +197,6 @@ JUDGE_VOLTAGE_MODEL = "ac"
 def make_eval_env(scenarios: Any = None, voltage_model: str | None = JUDGE_VOLTAGE_MODEL, **env_kwargs: Any):
     """An :class:`EVChargingGridEnv` for evaluation (``voltage_model`` overrides the config's;
     default exact AC, ``None`` keeps the config's)."""
-    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
-
     if voltage_model is not None:
         env_kwargs["voltage_model"] = voltage_model
     return EVChargingGridEnv(scenarios=scenarios, **env_kwargs)
@@ -223,7 +225,6 @@ def evaluate(policy: Any, scenarios: Any = None, split: str = "test", voltage_mo
             ``env`` given here gets the filter for the evaluation only.
         **env_kwargs: :class:`~evsafe.envs.EVChargingGridConfig` fields.
     """
-    from evsafe.safety import SafetyFilter, filter_config
 
     env = env if env is not None else make_eval_env(scenarios, voltage_model, **env_kwargs)
     flt = filter_config(safety_filter)
@@ -242,8 +243,6 @@ def _evaluate(policy: Any, env: Any, split: str, days: Sequence[int] | None, rec
     all_days = base.scenarios.days(split)
     day_list = list(range(len(all_days))) if days is None else list(days)
     pol = _as_day_policy(policy, len(day_list))
-    from evsafe.envs import physics
-    from evsafe.grid.voltage import LinDistFlow
 
     lin = LinDistFlow(base.network)  # the paper's model, beside the judge
     v_lo, v_hi = base.config.v_lower, base.config.v_upper
@@ -301,8 +300,6 @@ def _evaluate(policy: Any, env: Any, split: str, days: Sequence[int] | None, rec
 
 def _progress(days: list[int], desc: str, enabled: bool):
     """``days``, with a tqdm bar on stderr when ``enabled`` (else it prints nothing)."""
-    from tqdm import tqdm
-
     return tqdm(days, desc=desc, unit="day", disable=not enabled, file=sys.stderr, dynamic_ncols=True)
 
 

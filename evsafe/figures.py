@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from evsafe import atomic  # noqa: E402
+from evsafe.training.builders import env_config
 
 ALGO_LABELS = {"sacl": "SACL", "sac": "SAC (penalty)", "ddpg": "DDPG (penalty)"}
 
@@ -263,7 +264,6 @@ def make_figures(out_dir: str | Path, runs: pd.DataFrame, config,
     reference policies (name -> totals), drawn as lines in Fig. 5. Runs trained behind the safety
     filter (``runs["safety_filter"]``) appear only in Fig. 6.
     """
-    from evsafe.training.builders import env_config
 
     out = Path(out_dir)
     report: dict[str, str] = {}

@@ -49,9 +49,16 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import torch
 
 from evsafe import atomic
+from evsafe.evaluation import evaluate, make_eval_env
+from evsafe.figures import make_figures
+from evsafe.sweep import map_runs
+from evsafe.training.builders import build_scenarios, load_model, reference_env_config
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, with_overrides
+from evsafe.training.evaluate import evaluate_baseline, evaluate_run
+from evsafe.training.run import train_or_resume
 
 #: Metric columns of Table I (per policy: the total over the test days): VVN / VVA under exact AC
 #: (the judge), the same under LinDistFlow beside them.
@@ -120,7 +127,6 @@ class ReproduceOptions:
             ``<algo> (residual on <base>)``; ``"none"``: no residual runs. Their shadow base's
             actions are kept in ``out_dir/base_cache`` and shared by the runs.
     """
-
     quick: bool = False
     seeds: int | None = None
     workers: int = field(default_factory=available_cores)
@@ -202,11 +208,6 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     :func:`evsafe.evaluate` (behind the filter for a run trained behind it), the same behind the
     filter as ``<metric>_filtered`` when ``spec.evaluate_filtered``, and ``status="ok"``.
     """
-    import torch
-
-    from evsafe.training.evaluate import evaluate_run
-    from evsafe.training.run import train_or_resume
-
     torch.set_num_threads(1)
     config = config_from_dict(spec.config, source=f"run {spec.name}")
     run_dir = train_or_resume(config, spec.run_dir)  # an interrupted sweep picks up where each run stopped
@@ -219,9 +220,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         filtered, _ = evaluate_run(run_dir, out_dir=run_dir / "evaluation_filter", safety_filter=True)
         row.update({f"{k}_filtered": float(v) for k, v in filtered.totals.items()})
     if spec.algo == "sacl":  # the resolved budget d (cost per day) and the final multiplier
-        import json
 
-        from evsafe.training.builders import load_model
 
         row["cost_limit"] = float(json.loads((run_dir / "run.json").read_text()).get("cost_limit", float("nan")))
         row["final_lambda"] = float(load_model(run_dir).lagrange_multiplier)
@@ -267,8 +266,6 @@ def run_baseline(spec: BaselineSpec) -> dict[str, Any]:
     """Evaluate one reference policy on the test days (writing its tables into ``spec.out_dir``);
     returns ``{"label", "totals" (Series), "days" (DataFrame)}``. An error is raised, not retried:
     a reference policy is deterministic, so a second try would fail the same way."""
-    from evsafe.training.evaluate import evaluate_baseline
-
     config = config_from_dict(spec.config, source=f"reference policy {spec.label}")
     result = evaluate_baseline(spec.name, config, out_dir=spec.out_dir, safety_filter=spec.safety_filter)
     return {"label": spec.label, "totals": result.totals, "days": result.days}
@@ -333,8 +330,6 @@ def quick_config(base: ExperimentConfig | None = None) -> ExperimentConfig:
 def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
               base_config: ExperimentConfig | None = None) -> str:
     """Run the sweep, write the tables and figures, and return Table I as markdown."""
-    from evsafe.sweep import map_runs
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     base = base_config or ExperimentConfig()
@@ -374,7 +369,6 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     markdown = table1_markdown(table)
     atomic.write_text(out_dir / "table1.md", markdown + "\n")
 
-    from evsafe.figures import make_figures
 
     references = {name: baselines[name] for name in ("rule_based", "oracle")}
     for figure, status in make_figures(out_dir, runs, base, references=references).items():
@@ -390,9 +384,6 @@ def _template_seeds(quick: bool) -> int:
 def idle_safe_days(config: ExperimentConfig) -> np.ndarray:
     """Positions of the test days of ``config`` on which every charger idle (base load and PV
     alone) has no AC violation: the days on which a safety filter can be fully safe."""
-    from evsafe.evaluation import evaluate, make_eval_env
-    from evsafe.training.builders import build_scenarios, reference_env_config
-
     env = make_eval_env(build_scenarios(config, carve=False), config=reference_env_config(config))
     zeros = np.zeros(env.action_space.shape)
     days = evaluate(lambda obs: zeros, env=env).days

@@ -12,8 +12,13 @@ task writes its run folder there.
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import sys
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
+
+from tqdm import tqdm
 
 S = TypeVar("S")
 BACKENDS: tuple[str, ...] = ("local", "ray")
@@ -36,9 +41,6 @@ def map_runs(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], backend: str
         raise ValueError(f"workers must be >= 1, got {workers}")
     if backend == "ray":
         return _map_ray(fn, specs, address, workers)
-    import sys
-
-    from tqdm import tqdm
 
     def bar(results):
         return tqdm(results, total=len(specs), desc="sweep runs", unit="run", disable=not progress,
@@ -46,8 +48,6 @@ def map_runs(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], backend: str
 
     if workers == 1 or len(specs) <= 1:
         return [fn(spec) for spec in bar(specs)]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
         return list(bar(pool.map(fn, specs)))
@@ -56,7 +56,7 @@ def map_runs(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], backend: str
 def _map_ray(fn: Callable[[S], dict[str, Any]], specs: Sequence[S], address: str | None,
              workers: int) -> list[dict[str, Any]]:
     try:
-        import ray
+        import ray  # optional extra (evsafe[ray])
     except ImportError:
         raise ValueError("backend ray needs the ray extra: pip install 'evsafe[ray]'") from None
     started_here = not ray.is_initialized()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,8 @@ import yaml
 
 from evsafe import atomic
 from evsafe.training.config import ExperimentConfig, with_overrides
+from evsafe.training.evaluate import evaluate_run
+from evsafe.training.run import train
 
 #: AUD per unit of safety cost above SACL's budget in the tuning objective (the default
 #: ``cost_penalty_mu`` of the penalty baselines, so both kinds of trade-off are priced alike).
@@ -102,11 +105,9 @@ def objective_value(algo: str, totals: Mapping[str, float], n_days: int, cost_li
 def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | None = None):
     """Run (or continue) the study in ``out_dir``; returns the ``optuna.Study``."""
     try:
-        import optuna
+        import optuna  # optional extra (evsafe[tune])
     except ImportError:
         raise ValueError("evsafe tune needs Optuna: pip install 'evsafe[tune]'") from None
-    from evsafe.training.evaluate import evaluate_run
-    from evsafe.training.run import train
 
     base = base or ExperimentConfig()
     out = Path(out_dir)
@@ -122,7 +123,6 @@ def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | Non
         config = trial_config(base, options.algo, params, options.budget_days, options.seed)
         run_dir = out / "trials" / f"trial_{trial.number:03d}"
         if (run_dir / "run.json").exists():  # a trial interrupted earlier: start it afresh
-            import shutil
 
             shutil.rmtree(run_dir)
         train(config, run_dir)
@@ -164,6 +164,6 @@ def _write_summary(study: Any, out: Path, base: ExperimentConfig, options: TuneO
 
 def suggest_fixed(trial: Any, algo: str) -> dict[str, Any]:
     """The SB3 parameters of a finished trial of ``algo`` (what :func:`suggest_params` suggested)."""
-    import optuna
+    import optuna  # optional extra (evsafe[tune])
 
     return suggest_params(optuna.trial.FixedTrial(trial.params), algo)

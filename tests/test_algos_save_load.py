@@ -21,6 +21,7 @@ from evsafe.algos import (
     SACLagrangian,
     SACLagrangianPolicy,
     TradeoffCMDP,
+    fast_update,
     lagrange,
     sac_lagrangian,
 )
@@ -149,7 +150,7 @@ def test_fused_adam_is_a_default_that_can_be_turned_off_and_is_dropped_where_uns
     model = SACLagrangian("MlpPolicy", TradeoffCMDP(10), cost_limit=5.0, **SMALL)
     optimizers = [model.actor.optimizer, model.critic.optimizer, model.cost_critic.optimizer,
                   model.ent_coef_optimizer, model.lagrange.optimizer]
-    fused = sac_lagrangian._fused_adam_available("cpu")
+    fused = fast_update.fused_adam_available("cpu")
     assert all(bool(opt.param_groups[0].get("fused")) == fused for opt in optimizers)
     plain = SACLagrangian("MlpPolicy", TradeoffCMDP(10), cost_limit=5.0, **{
         **SMALL, "policy_kwargs": dict(net_arch=[16, 16], optimizer_kwargs=dict(fused=False, eps=1e-5))})
@@ -159,7 +160,8 @@ def test_fused_adam_is_a_default_that_can_be_turned_off_and_is_dropped_where_uns
     model.learn(80)
     model.save(tmp_path / "fused")
     # loading where the fused kernel cannot run (e.g. PyTorch 2.3 on CPU) falls back to the plain step
-    monkeypatch.setattr(sac_lagrangian, "_fused_adam_available", lambda device_type: False)
+    for module in (sac_lagrangian, fast_update):  # both hold the name (evsafe.algos.fast_update defines it)
+        monkeypatch.setattr(module, "fused_adam_available", lambda device_type: False)
     loaded = SACLagrangian.load(tmp_path / "fused", env=TradeoffCMDP(10), device="cpu")
     for opt in (loaded.actor.optimizer, loaded.critic.optimizer, loaded.cost_critic.optimizer,
                 loaded.ent_coef_optimizer, loaded.lagrange.optimizer):

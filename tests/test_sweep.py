@@ -111,3 +111,20 @@ def test_a_sweep_started_again_reuses_every_finished_task_and_writes_the_same_ta
     other = _config(tmp_path, sacl={"learning_starts": 60})
     reproduce(options, out_dir=out, base_config=other)
     assert set(runs["run_dir"].map(lambda d: Path(d).name)) <= set(calls)  # every run trained again
+
+
+@pytest.mark.slow
+def test_ray_retries_a_task_whose_worker_died(tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
+    marker = str(tmp_path / "died_once")
+
+    def die_once_then_square(x: int) -> dict:  # pickled by value (a closure), so Ray's workers need no test module
+        import os
+
+        if x == 2 and not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(1)  # the worker process dies, as under SIGKILL or the OOM killer
+        return {"x": x * x}
+
+    assert map_runs(die_once_then_square, [1, 2, 3], backend="ray", workers=2) == [{"x": 1}, {"x": 4}, {"x": 9}]
+    assert Path(marker).exists()  # the task died once and Ray ran it again

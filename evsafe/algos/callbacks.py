@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -86,8 +87,6 @@ class ActorWarmup(BaseCallback):
         self._saved: dict | None = None
 
     def _on_training_start(self) -> None:
-        import copy
-
         if self.model.num_timesteps < self.timesteps:
             actor = self.model.actor
             self._saved = {"actor": copy.deepcopy(actor.state_dict()),

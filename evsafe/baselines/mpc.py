@@ -73,6 +73,7 @@ from evsafe.baselines.oracle_lp import (
 )
 from evsafe.baselines.receding_lp import RecedingDayLP
 from evsafe.baselines.requirements import require_power_actions
+from evsafe.data.base_load import base_load_kw
 from evsafe.data.scenario import EVSessions, Scenario
 from evsafe.envs import physics
 
@@ -397,7 +398,6 @@ class MPCPolicy:
         """Under ``base_load: network``: each bus's forecast base load of the receding day (kW, kvar,
         ``(n, n_bus)``): the train days' mean per-bus base load at each step, scaled by the forecast
         multiplier over the train days' mean multiplier (so the default forecaster gives the mean)."""
-        from evsafe.data.base_load import base_load_kw
 
         if self._bus_mean_source is not env.scenarios:
             days = tuple(env.scenarios.days("train"))

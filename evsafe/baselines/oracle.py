@@ -23,6 +23,7 @@ from evsafe.baselines.oracle_lp import (
 )
 from evsafe.baselines.requirements import require_power_actions
 from evsafe.envs import physics
+from evsafe.grid.voltage import LightSimAC, PowerFlowDivergedError
 
 #: Voltage models the oracle (and the MPC) can plan its limits on.
 PLANNING_VOLTAGE_MODELS: tuple[str, ...] = ("ac", "lindistflow")
@@ -74,7 +75,6 @@ class ACModelCache:
     def get(self, env: Any):
         """The AC model of ``env``'s network (rebuilt when the network object changes)."""
         if self._model is None or self._network is not env.network:
-            from evsafe.grid.voltage import LightSimAC
 
             self._model = LightSimAC(env.network, tol_pu=env.config.ac_tol_pu)
             self._network = env.network
@@ -120,8 +120,6 @@ class OraclePolicy:
         self._actions = power_actions(schedule.p_kw, schedule.trade, env)
 
     def _with_report(self, schedule: OracleSchedule, env: Any, problem) -> OracleSchedule:
-        from evsafe.grid.voltage import PowerFlowDivergedError
-
         try:
             return with_ac_report(schedule, env.scenario, problem, self._ac.get(env), injections=env.bus_injections)
         except PowerFlowDivergedError:

@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -62,9 +63,12 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from evsafe.data.base_load import base_load_kw
 from evsafe.data.scenario import Scenario
+from evsafe.envs.physics import voltage_violation_amount, voltage_violation_number
 from evsafe.envs.schedule import build_charger_schedule
 from evsafe.grid.stations import ChargerLayout, StationSpec
+from evsafe.grid.voltage import LinDistFlow, PowerFlowDivergedError
 
 #: Power below which a charge or discharge is considered zero when checking exclusivity, kW.
 EXCLUSIVITY_TOL_KW = 1e-6
@@ -370,7 +374,7 @@ def _solve_cvxpy(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
                             status=str(prob.status),
                             offset_pu=np.zeros_like(v_val) if offset is None else offset.copy(),
                             v_lindistflow_pu=v_lin,
-                            vvn_lindistflow=_vvn(v_lin, pb.v_lower_pu, pb.v_upper_pu),
+                            vvn_lindistflow=voltage_violation_number(v_lin, pb.v_lower_pu, pb.v_upper_pu),
                             voltage_model="lindistflow" if pb.voltage_limits else "none")
     return result, both, t_idx
 
@@ -439,7 +443,7 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
     can reach the limit (the others can never bind and would get zero slack). Returns what
     :func:`_solve_cvxpy` returns.
     """
-    import highspy
+    import highspy  # heavy (the HiGHS C++ bindings): imported where an LP is solved
 
     stations = tuple(pb.stations)
     sched = build_charger_schedule(scenario, stations)
@@ -623,7 +627,7 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
                             voltage_slack_pu=slack_total, v_pu=v_val, binaries=n_binaries, status="optimal",
                             offset_pu=np.zeros_like(v_val) if offset is None else offset.copy(),
                             v_lindistflow_pu=v_lin,
-                            vvn_lindistflow=_vvn(v_lin, pb.v_lower_pu, pb.v_upper_pu),
+                            vvn_lindistflow=voltage_violation_number(v_lin, pb.v_lower_pu, pb.v_upper_pu),
                             voltage_model="lindistflow" if pb.voltage_limits else "none")
     return result, both, t_idx
 
@@ -700,7 +704,6 @@ def replay_voltages(net_kw: np.ndarray, injections: Injections, model) -> np.nda
     Raises:
         PowerFlowDivergedError: the model did not converge at some step (the message names it).
     """
-    from evsafe.grid.voltage import PowerFlowDivergedError
 
     model.reset()
     out = np.empty((net_kw.shape[0], model.n_bus))
@@ -735,14 +738,6 @@ def excess_violations(v_pu: np.ndarray, v_idle_pu: np.ndarray, v_lower_pu: float
     return (low & ~forced_low) | (high & ~forced_high)
 
 
-def _vvn(v_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float) -> int:
-    return int(np.count_nonzero((v_pu < v_lower_pu) | (v_pu > v_upper_pu)))
-
-
-def _vva(v_pu: np.ndarray, v_lower_pu: float, v_upper_pu: float) -> float:
-    return float(np.sum(np.maximum(v_lower_pu - v_pu, 0.0) + np.maximum(v_pu - v_upper_pu, 0.0)))
-
-
 def lindistflow_voltages(scenario: Scenario, problem: OracleProblem, net_kw: np.ndarray) -> np.ndarray:
     """LinDistFlow voltages (eq. 11) of each step's station net power ``net_kw`` (kW,
     ``(n_steps, n_stations)``) on ``scenario``'s base load, p.u., ``(n_steps, n_bus)``: the voltages
@@ -772,7 +767,7 @@ def with_ac_report(schedule: OracleSchedule, scenario: Scenario, problem: Oracle
     v_ac = replay_voltages(station_net_kw(schedule.p_kw, scenario, problem.stations), inj, ac_model)
     lo, hi = problem.v_lower_pu, problem.v_upper_pu
     return schedule._replace(
-        ac_vvn=_vvn(v_ac, lo, hi), ac_vva_pu=_vva(v_ac, lo, hi), ac_vvn_idle=_vvn(v_idle, lo, hi),
+        ac_vvn=voltage_violation_number(v_ac, lo, hi), ac_vva_pu=voltage_violation_amount(v_ac, lo, hi), ac_vvn_idle=voltage_violation_number(v_idle, lo, hi),
         ac_vvn_excess=int(np.count_nonzero(excess_violations(v_ac, v_idle, lo, hi))),
         ac_vvn_unplanned=int(np.count_nonzero(unplanned_violations(v_ac, schedule.v_pu, lo, hi))), v_ac_pu=v_ac,
     )
@@ -863,7 +858,6 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
         raise ValueError(f"solve_oracle_day_ac: max_iterations must be an int >= 1, got {max_iterations!r}")
     if not (np.isfinite(margin_pu) and 0.0 <= margin_pu < 0.5 * (problem.v_upper_pu - problem.v_lower_pu)):
         raise ValueError(f"solve_oracle_day_ac: margin_pu must lie in [0, (V_upper - V_lower) / 2), got {margin_pu!r}")
-    from evsafe.grid.voltage import PowerFlowDivergedError
 
     pb = problem._replace(limit_margin_pu=max(float(margin_pu), problem.limit_margin_pu))
     inj = injections if injections is not None else problem_injections(scenario, problem)
@@ -873,7 +867,7 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
     except PowerFlowDivergedError as err:
         raise OracleError(f"oracle: AC power flow of scenario {scenario.name!r} with every charger idle "
                           f"diverged ({err}); plan with voltage_model='lindistflow'") from None
-    idle_vvn = _vvn(v_idle, lo, hi)
+    idle_vvn = voltage_violation_number(v_idle, lo, hi)
     offset = _check_offset(initial_offset_pu, scenario, problem)
     backoff = np.zeros((scenario.n_steps, problem.sensitivity_pu_per_kw.shape[0]))  # signed: + tightens V_lower
     surprised = np.zeros(backoff.shape, dtype=np.int64)  # unplanned violations so far, per bus-step
@@ -895,14 +889,14 @@ def solve_oracle_day_ac(scenario: Scenario, problem: OracleProblem, ac_model, in
         unplanned = unplanned_violations(v_ac, sched.v_pu, lo, hi)
         n_unplanned = int(np.count_nonzero(unplanned))
         n_excess = int(np.count_nonzero(excess_violations(v_ac, v_idle, lo, hi)))
-        log.append((n_unplanned, n_excess, _vvn(v_ac, lo, hi), sched.objective_aud))
+        log.append((n_unplanned, n_excess, voltage_violation_number(v_ac, lo, hi), sched.objective_aud))
         # rank: safe before unsafe; unsafe by unplanned count then unplanned VVA; safe by objective
-        key = (n_unplanned, _vva(np.where(unplanned, v_ac, 0.5 * (lo + hi)), lo, hi),
+        key = (n_unplanned, voltage_violation_amount(np.where(unplanned, v_ac, 0.5 * (lo + hi)), lo, hi),
                sched.objective_aud if n_unplanned == 0 else 0.0)
         if best_key is None or key[:2] < best_key[:2] or (
                 key[:2] == best_key[:2] and key[2] < best_key[2] - REFINE_TOL_AUD):
             best, best_key, stalled = sched._replace(
-                voltage_model="ac", ac_vvn=_vvn(v_ac, lo, hi), ac_vva_pu=_vva(v_ac, lo, hi), ac_vvn_idle=idle_vvn,
+                voltage_model="ac", ac_vvn=voltage_violation_number(v_ac, lo, hi), ac_vva_pu=voltage_violation_amount(v_ac, lo, hi), ac_vvn_idle=idle_vvn,
                 ac_vvn_excess=n_excess, ac_vvn_unplanned=n_unplanned, v_ac_pu=v_ac,
             ), key, 0
         else:
@@ -976,10 +970,7 @@ def _flush_c_stdout() -> None:
 def oracle_problem_from_env(env, voltage_limits: bool = True) -> OracleProblem:
     """The :class:`OracleProblem` of an :class:`~evsafe.envs.EVChargingGridEnv` (its config and network,
     and its per-load base load when its ``base_load`` is ``"network"``)."""
-    import functools
 
-    from evsafe.data.base_load import base_load_kw
-    from evsafe.grid.voltage import LinDistFlow
 
     base = env.unwrapped
     cfg = base.config

@@ -34,9 +34,9 @@ from evsafe.baselines.oracle_lp import (
     OracleSchedule,
     _lindistflow_base_pu,
     _native_stdout_silenced,
-    _vvn,
 )
 from evsafe.data.scenario import Scenario
+from evsafe.envs.physics import voltage_violation_number
 from evsafe.grid.stations import ChargerLayout
 
 _INF = highspy.kHighsInf
@@ -399,7 +399,7 @@ class RecedingDayLP:
         return OracleSchedule(p_kw=p_kw, trade=trade, objective_aud=energy_cost + degradation + unmet,
                               voltage_slack_pu=slack, v_pu=v_val, binaries=n_bin, status="optimal",
                               offset_pu=np.zeros_like(v_val) if offset_pu is None else np.array(offset_pu),
-                              v_lindistflow_pu=v_lin, vvn_lindistflow=_vvn(v_lin, self.pb.v_lower_pu, self.pb.v_upper_pu),
+                              v_lindistflow_pu=v_lin, vvn_lindistflow=voltage_violation_number(v_lin, self.pb.v_lower_pu, self.pb.v_upper_pu),
                               voltage_model="lindistflow" if self.pb.voltage_limits else "none")
 
 

@@ -35,6 +35,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from evsafe.data.resample import resample_power_kw, steps_per_day
 
@@ -82,8 +83,6 @@ def read_simbench_columns(filename: str, columns: tuple[str, ...]) -> np.ndarray
     Returns:
         read-only array, shape ``(35136, len(columns))`` (quarter-hours of 2016).
     """
-    import pandas as pd
-
     path = simbench_data_dir() / filename
     if not path.is_file():
         raise ValueError(f"{path}: SimBench profile file not found")
@@ -141,8 +140,6 @@ def mix_steps(day_index: int, dt_h: float) -> np.ndarray:
 def load_profile_names() -> frozenset[str]:
     """Names of the load profiles of ``LoadProfile.csv`` (those with both a ``_pload`` and a
     ``_qload`` column): ``H0-A``, ``G0-M``, ``lv_semiurb4``, ``mv_rural``, ... (96 in simbench 1.6)."""
-    import pandas as pd
-
     path = simbench_data_dir() / "LoadProfile.csv"
     if not path.is_file():
         raise ValueError(f"{path}: SimBench profile file not found")

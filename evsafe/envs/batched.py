@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium.utils import seeding
+from stable_baselines3.common.vec_env import VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from evsafe.envs import batched_kernels as kernels
@@ -232,7 +233,6 @@ class BatchedEVChargingGrid(VecEnv):
         n_envs: K.
         config, scenarios, network, **kwargs: as for :class:`EVChargingGridEnv` (shared by all K).
     """
-
     def __init__(self, n_envs: int, config: EVChargingGridConfig | None = None, scenarios: Any = None,
                  network: Any = None, **kwargs: Any) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
@@ -498,7 +498,6 @@ class BatchedRewardShaping(VecEnvWrapper):
     :class:`~evsafe.envs.EnergyCreditReward` (``+ price x sum(battery_delta_kwh)``) and then
     :class:`~evsafe.algos.CostPenaltyReward` (``- mu x cost``), with the same ``info`` entries
     (``raw_reward``, ``energy_credit_aud``). ``price`` / ``mu`` ``None`` leave that wrapper out."""
-
     def __init__(self, venv: VecEnv, price_aud_per_kwh: float | None = None, mu: float | None = None) -> None:
         super().__init__(venv)
         self.price_aud_per_kwh = None if price_aud_per_kwh is None else float(price_aud_per_kwh)
@@ -539,8 +538,6 @@ def make_batched_training_env(config, scenarios) -> VecEnv:
     Raises:
         ValueError: ``safety_filter.enabled`` (the filter wraps single envs only).
     """
-    from stable_baselines3.common.vec_env import VecMonitor
-
     if config.safety_filter.enabled:
         raise ValueError("make_batched_training_env: the voltage safety filter is not supported by "
                          "BatchedEVChargingGrid; train behind it with single envs")

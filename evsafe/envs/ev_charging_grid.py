@@ -70,9 +70,11 @@ from gymnasium import spaces
 from evsafe.data.base_load import BASE_LOADS, base_load_kw, resolve_base_load
 from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES, get_preset
 from evsafe.data.scenario import DEFAULT_DT_H, Scenario
+from evsafe.data.scenario_set import ScenarioSet  # lazy: the data layer builds on demand
 from evsafe.envs import physics
 from evsafe.envs.schedule import ChargerSchedule, build_charger_schedule
-from evsafe.grid.network import RadialNetwork
+from evsafe.grid.network import RadialNetwork, check_network_name, load_network
+from evsafe.grid.placement import StationRule, place_buses
 from evsafe.grid.stations import ChargerLayout, StationSpec
 from evsafe.grid.voltage import VOLTAGE_MODELS, VoltageModel, make_voltage_model
 
@@ -198,9 +200,6 @@ class EVChargingGridConfig:
     base_load: str = "auto"
 
     def __post_init__(self) -> None:
-        from evsafe.grid.network import check_network_name, load_network
-        from evsafe.grid.placement import StationRule
-
         check_network_name(self.network, field="EVChargingGridConfig.network")
         rule = self.stations
         if isinstance(rule, dict) and "bus" not in rule:
@@ -274,8 +273,6 @@ class EVChargingGridConfig:
 
 
 def _place(network: RadialNetwork, n: int) -> np.ndarray:
-    from evsafe.grid.placement import place_buses
-
     return place_buses(network, n, "spread")
 
 
@@ -294,8 +291,6 @@ class _ScenarioList:
 
 
 def _default_scenarios(config: EVChargingGridConfig, stations: tuple[StationSpec, ...]):
-    from evsafe.data.scenario_set import ScenarioSet  # lazy: the data layer builds on demand
-
     extra = {} if config.test_fraction is None else {"test_fraction": config.test_fraction}
     paths = (config.sessions_path, config.prices_path, config.solar_path)
     if any(p is not None for p in paths):
@@ -402,7 +397,6 @@ class EVChargingGridEnv(gym.Env):
         config = (config or EVChargingGridConfig()).replace(**kwargs) if kwargs else (config or EVChargingGridConfig())
         self.config = config
         if network is None:
-            from evsafe.grid.network import load_network
 
             network = load_network(config.network)
         self.network = network

@@ -57,6 +57,7 @@ from gymnasium import spaces
 
 from evsafe import atomic
 from evsafe.envs import physics
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
 #: Where the base policy acts (:class:`ResidualAction`'s ``base_mode``).
 BASE_MODES: tuple[str, ...] = ("shadow", "live")
@@ -222,7 +223,6 @@ class ResidualAction(gym.Wrapper):
             if self._make_shadow_env is not None:
                 self._shadow = self._make_shadow_env()
             else:
-                from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
                 inner = self.env.unwrapped
                 self._shadow = EVChargingGridEnv(config=inner.config, scenarios=scenarios, network=inner.network)

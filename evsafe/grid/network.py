@@ -25,12 +25,14 @@ import numpy as np
 if TYPE_CHECKING:  # pandapower is imported where a net is built, so the names below stay light
     import pandapower as pp
 
+import warnings
+
 from evsafe.grid.stations import StationSpec
 
 
 def case33bw() -> pp.pandapowerNet:
     """A fresh pandapower ``case33bw`` net (33 buses, 12.66 kV, 3.715 MW / 2.3 Mvar nominal load)."""
-    import pandapower.networks as pn
+    import pandapower.networks as pn  # heavy: imported where a net is built
 
     return pn.case33bw()
 
@@ -284,7 +286,7 @@ def per_bus_load_net(network: RadialNetwork) -> pp.pandapowerNet:
     EV charging and PV on that bus (constant-power loads add up), so the AC models can take
     the voltage-model interface's per-bus vectors as they are.
     """
-    import pandapower
+    import pandapower  # heavy: imported where a net is built
 
     net = copy.deepcopy(network.net)
     net.load.drop(net.load.index, inplace=True)
@@ -315,7 +317,7 @@ def radial_net(net: pp.pandapowerNet) -> tuple[pp.pandapowerNet, np.ndarray]:
             in-service element of a table evsafe does not model (:data:`UNSUPPORTED_TABLES`:
             impedances, DC lines, shunts, wards, FACTS devices, motors, asymmetric loads / sgens).
     """
-    import pandapower.toolbox as tb
+    import pandapower.toolbox as tb  # heavy: imported where a net is built
 
     net = copy.deepcopy(net)
     eg = net.ext_grid[net.ext_grid.in_service]
@@ -361,11 +363,10 @@ def _simbench(code: str, drop_switch: str) -> pp.pandapowerNet:
     """A SimBench MV net in its normal switching state, radialised: the MV sectionalizer that
     couples the two (parallel) HV/MV transformers' busbars is opened, so each transformer feeds
     its own half of the feeders (loop switches are open already)."""
-    import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        import simbench
+        import simbench  # heavy data package: only for the SimBench nets
 
         net = simbench.get_simbench_net(code)
     mask = net.switch.name.astype(str).str.contains(drop_switch)
@@ -377,9 +378,8 @@ def _mv_oberrhein() -> pp.pandapowerNet:
     """pandapower's ``mv_oberrhein`` (loads at their ``scaling``, normal switching state),
     the feeders of its first substation (``separation_by_sub=True``, the net of transformer 114):
     the whole net has two external grids."""
-    import warnings
 
-    import pandapower.networks as pn
+    import pandapower.networks as pn  # heavy: imported where a net is built
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

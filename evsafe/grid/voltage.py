@@ -133,6 +133,7 @@ class LightSimAC:
     def __init__(self, network: RadialNetwork, tol_pu: float = 1e-10, max_iter: int = 20) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # lightsim2grid / pandapower deprecation chatter
+            # heavy C++ solver, imported for the AC model only
             from lightsim2grid.network import init_from_pandapower
 
             self._grid = init_from_pandapower(per_bus_load_net(network))
@@ -196,7 +197,7 @@ class PandapowerAC:
         self._load_bus = self.net.load.bus.to_numpy(dtype=np.int64)
 
     def voltages(self, p_kw_per_bus: np.ndarray, q_kvar_per_bus: np.ndarray) -> np.ndarray:
-        import pandapower as pp
+        import pandapower as pp  # heavy: the reference flow only, where it is asked for
 
         _check_shapes(self, p_kw_per_bus, q_kvar_per_bus)
         self.net.load["p_mw"] = p_kw_per_bus[self._load_bus] * 1e-3

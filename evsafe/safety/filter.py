@@ -55,6 +55,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from evsafe.envs import physics
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+from evsafe.grid.voltage import LightSimAC, LinDistFlow
 from evsafe.safety.qp import FilterQPResult, solve_filter_qp
 
 #: Default voltage margin with AC flows (``ac_flows >= 1``), p.u.: the filter keeps the predicted
@@ -172,7 +175,6 @@ class VoltageSafetyFilter:
 
     def __init__(self, env: Any, config: SafetyFilterConfig | None = None, weights: np.ndarray | None = None,
                  **fields: Any) -> None:
-        from evsafe.grid.voltage import LightSimAC, LinDistFlow
 
         base = env.unwrapped
         self.env = base
@@ -250,8 +252,6 @@ class VoltageSafetyFilter:
     # --------------------------------------------------------------------------------------
     @staticmethod
     def _bounds(env: Any) -> tuple[np.ndarray, np.ndarray]:
-        from evsafe.envs import physics
-
         sch, t = env.schedule, env.t
         return physics.feasible_power_bounds_kw(
             env.energy_kwh, sch.e_min_kwh[t], sch.e_max_kwh[t], sch.eta_ch[t], sch.eta_dis[t], sch.connected[t],
@@ -426,7 +426,6 @@ class SafetyFilter(gym.Wrapper):
 
     def __init__(self, env: gym.Env, config: SafetyFilterConfig | None = None, weights: np.ndarray | None = None,
                  **fields: Any) -> None:
-        from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
         super().__init__(env)
         base = env.unwrapped

@@ -407,7 +407,7 @@ def _min_total_violation(s, a, b, lo, hi, st, n_lo, n_hi):
     """Bounds relaxed to the station totals ``N*`` in the box that minimise the total violation
     ``sum_k (a_k - S_k N)^+ + (S_k N - b_k)^+`` (a linear program, scipy's HiGHS):
     ``(lower_relaxed, upper_relaxed, p_at_N*)``, p.u. and kW."""
-    from scipy.optimize import linprog
+    from scipy.optimize import linprog  # heavy: only for the rare infeasible step
 
     k, m = s.shape
     fin_a, fin_b = np.isfinite(a), np.isfinite(b)

@@ -10,6 +10,9 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from evsafe.baselines import reference_policy
+from evsafe.data import ScenarioSet
+from evsafe.envs.residual import BaseActionCache, ResidualAction
 from evsafe.training.config import ExperimentConfig, algo_class, load_config
 
 
@@ -18,7 +21,6 @@ def build_scenarios(config: ExperimentConfig, carve: bool = True):
     embedded default; with ``data.validation_days > 0`` (and ``carve``) the validation set carved
     from its train days (``ScenarioSet.carve_validation``: its ``test`` split is the validation
     days). ``carve=False`` gives the full set, whose test days a run is finally judged on."""
-    from evsafe.data import ScenarioSet
 
     files = config.data.resolved_files()
     kwargs: dict[str, Any] = {"seed": config.data.split_seed, "dt_h": config.env.dt_h, "preset": config.data.preset}
@@ -69,8 +71,6 @@ def wrap_residual(env: Any, config: ExperimentConfig, cache: Any = None):
     ``train.base_cache_dir``), or ``env`` itself without a base."""
     if config.train.base == "none":
         return env
-    from evsafe.baselines import reference_policy
-    from evsafe.envs.residual import BaseActionCache, ResidualAction
 
     if cache is None:
         cache = BaseActionCache(config.train.base_cache_dir)

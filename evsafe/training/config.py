@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib
 import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -36,6 +37,8 @@ import yaml
 
 from evsafe import atomic
 from evsafe.data.presets import DEFAULT_PRESET, PRESET_NAMES
+from evsafe.envs.ev_charging_grid import EVChargingGridConfig
+from evsafe.envs.residual import BASE_MODES
 from evsafe.safety.filter import SafetyFilterConfig
 from evsafe.training.hyperparameters import check_hyperparameters
 
@@ -75,7 +78,6 @@ class AlgoSpec:
 
     def model_class(self):
         """The SB3 model class (e.g. :class:`~evsafe.algos.SACLagrangian`, SB3's ``SAC``)."""
-        import importlib
 
         module, name = self.class_path.split(":")
         return getattr(importlib.import_module(module), name)
@@ -321,8 +323,6 @@ RESIDUAL_BASES = ("none", "mpc", "rule_based", "uncontrolled")
 
 
 def _default_env():
-    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
-
     return EVChargingGridConfig(**DEFAULT_ENV)
 
 
@@ -396,7 +396,6 @@ class ExperimentConfig:
                              "use 'dummy' or 'auto'")
         if self.train.base not in RESIDUAL_BASES:
             raise ValueError(f"train.base must be one of {RESIDUAL_BASES}, got {self.train.base!r}")
-        from evsafe.envs.residual import BASE_MODES
 
         if self.train.base_mode not in BASE_MODES:
             raise ValueError(f"train.base_mode must be one of {BASE_MODES}, got {self.train.base_mode!r}")
@@ -574,7 +573,6 @@ def build_env_config(params: Mapping[str, Any], where: str = "env"):
     :data:`DEFAULT_ENV` with ``params`` on top. Unknown keys, the scenario-building keys of
     :data:`SCENARIO_ENV_KEYS` and bad values (the config's own validation, which names the
     field) raise ``ValueError``."""
-    from evsafe.envs.ev_charging_grid import EVChargingGridConfig
 
     known = {f.name for f in dataclasses.fields(EVChargingGridConfig)} - SCENARIO_ENV_KEYS
     for key in params:

@@ -41,6 +41,20 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from evsafe import atomic
+from evsafe.algos import CostPenaltyReward
+from evsafe.algos.callbacks import ActorWarmup
+from evsafe.algos.charger_policies import SharedChargerSACLagrangianPolicy, SharedChargerSACPolicy
+from evsafe.algos.demonstrations import DemonstrationWarmStart, collect_demonstrations
+from evsafe.algos.extractors import env_layout_kwargs, station_features_kwargs
+from evsafe.algos.policies import zero_actor_output
+from evsafe.baselines import uncontrolled
+from evsafe.envs.batched import make_batched_training_env
+from evsafe.envs.batched_kernels import ACTION_MODE_CODES
+from evsafe.envs.ev_charging_grid import EVChargingGridEnv
+from evsafe.envs.residual import BaseActionCache
+from evsafe.envs.wrappers import EnergyCreditReward
+from evsafe.evaluation import evaluate
+from evsafe.safety import SafetyFilter
 from evsafe.training.builders import (  # noqa: F401 (re-exported)
     build_scenarios,
     env_config,
@@ -51,6 +65,7 @@ from evsafe.training.builders import (  # noqa: F401 (re-exported)
     wrap_residual,
 )
 from evsafe.training.config import ExperimentConfig, algo_class, load_config, save_config
+from evsafe.training.demonstrations import oracle_plans
 
 #: Per-step ``info`` keys summed over an episode and written to ``episodes.csv`` / TensorBoard.
 EPISODE_SUM_KEYS: tuple[str, ...] = ("cost", "vvn", "vva", "unmet_kwh", "energy_cost", "degradation_cost")
@@ -64,13 +79,9 @@ def make_env(config: ExperimentConfig, scenarios, base_cache: Any = None) -> gym
     ``penalised``; behind the voltage safety filter (:class:`evsafe.safety.SafetyFilter`) when
     ``safety_filter.enabled``; with ``train.base`` set, the learner acts through
     :class:`~evsafe.envs.ResidualAction` (``base_cache``: a shared :class:`~evsafe.envs.BaseActionCache`)."""
-    from evsafe.algos import CostPenaltyReward
-    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
-    from evsafe.envs.wrappers import EnergyCreditReward
 
     env: gym.Env = EVChargingGridEnv(config=system_env_config(config), scenarios=scenarios)
     if config.safety_filter.enabled:
-        from evsafe.safety import SafetyFilter
 
         env = SafetyFilter(env, config.safety_filter)
     env = wrap_residual(env, config, base_cache)
@@ -93,7 +104,6 @@ def training_vec_env(config: ExperimentConfig) -> str:
     if config.train.n_envs == 1:
         return "single"
     if config.train.vec_env == "auto":
-        from evsafe.envs.batched_kernels import ACTION_MODE_CODES
 
         single_only = (config.safety_filter.enabled or config.env.action_mode not in ACTION_MODE_CODES
                        or config.train.base != "none")
@@ -111,7 +121,6 @@ def make_training_env(config: ExperimentConfig, scenarios) -> gym.Env | VecEnv:
     if kind == "single":
         return make_env(config, scenarios)
     if kind == "batched":
-        from evsafe.envs.batched import make_batched_training_env
 
         return make_batched_training_env(config, scenarios)
     cache = base_action_cache(config)  # the copies share the base's actions of each day
@@ -123,7 +132,6 @@ def base_action_cache(config: ExperimentConfig):
     in memory and, with ``train.base_cache_dir``, in that folder."""
     if config.train.base == "none":
         return None
-    from evsafe.envs.residual import BaseActionCache
 
     return BaseActionCache(config.train.base_cache_dir)
 
@@ -133,7 +141,6 @@ def fill_base_cache(config: ExperimentConfig, shard: int = 0, n_shards: int = 1)
     day a run of it reads: the train and validation days of its carved scenario set and the test
     days of the full set. With ``n_shards > 1`` only every ``n_shards``-th day from ``shard`` on, so
     that several processes can fill one cache folder. Returns the days played or found."""
-    from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
     if config.train.base == "none" or config.train.base_mode != "shadow":
         raise ValueError("fill_base_cache: needs train.base set and train.base_mode 'shadow'")
@@ -158,8 +165,6 @@ def fill_base_cache(config: ExperimentConfig, shard: int = 0, n_shards: int = 1)
 def uncontrolled_daily_cost(config: ExperimentConfig, scenarios) -> float:
     """Mean daily safety cost ``sum_t c_t`` (eq. 16) of uncontrolled charging on the train days of
     ``scenarios``, at ``config``'s beta and training voltage model (cost units per day)."""
-    from evsafe.baselines import uncontrolled
-    from evsafe.evaluation import evaluate
 
     days = evaluate(uncontrolled(), scenarios, split="train", voltage_model=None,  # the training model
                     config=reference_env_config(config)).days
@@ -192,16 +197,10 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
     policy: Any = "MlpPolicy"
     if config.train.features == "charger_shared":  # one actor and critic shared by every charger
-        from evsafe.algos.charger_policies import (
-            SharedChargerSACLagrangianPolicy,
-            SharedChargerSACPolicy,
-        )
-        from evsafe.algos.extractors import env_layout_kwargs
 
         policy = {"sac": SharedChargerSACPolicy, "sacl": SharedChargerSACLagrangianPolicy}[config.algo]
         policy_kwargs.update(env_layout_kwargs(env), hidden=config.train.features_hidden)
     elif config.train.features != "flat":
-        from evsafe.algos.extractors import station_features_kwargs
 
         policy_kwargs.update(station_features_kwargs(env, config.train.features, hidden=config.train.features_hidden))
     common = dict(env=env, seed=config.seed, tensorboard_log=tensorboard_log, verbose=0,
@@ -212,7 +211,6 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
         common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
     model = spec.model_class()(policy, **common, **params)
     if config.train.base != "none":  # residual: the untrained deterministic policy is the base
-        from evsafe.algos.policies import zero_actor_output
 
         zero_actor_output(model)
     return model
@@ -323,8 +321,6 @@ class LearningCurveCallback(BaseCallback):
             self._evaluate()
 
     def _evaluate(self) -> None:
-        from evsafe.evaluation import evaluate
-
         totals = evaluate(self.model, split="test", days=self.days, env=self.eval_env).totals
         row = {"timesteps": self.num_timesteps, "train_days": self.num_timesteps / self.steps_per_day,
                **{k: float(totals[k]) for k in LEARNING_CURVE_METRICS},
@@ -468,14 +464,12 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
     steps_per_day = scenarios.days("train")[0].n_steps
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback(run_dir / "episodes.csv", log_cost=not config.spec.logs_cost)]
     if config.train.eval_every_episodes > 0:
-        from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 
         cache = base_action_cache(config)
 
         def eval_env(days_of):
             env = EVChargingGridEnv(config=system_env_config(config), scenarios=days_of)
             if config.safety_filter.enabled:  # the held-out days see the system the run trains: policy + filter
-                from evsafe.safety import SafetyFilter
 
                 env = SafetyFilter(env, config.safety_filter)
             return wrap_residual(env, config, cache)
@@ -504,7 +498,6 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
                                                    run_dir / "validation_curve.csv", every, steps_per_day,
                                                    log_prefix="validation", **selection))
     if config.train.base != "none" and config.train.residual_actor_warmup_days > 0:
-        from evsafe.algos.callbacks import ActorWarmup
 
         callbacks.append(ActorWarmup(config.train.residual_actor_warmup_days * steps_per_day))
     if config.train.checkpoint_every_episodes > 0:
@@ -537,8 +530,6 @@ def _demonstration_warm_start(config: ExperimentConfig, scenarios, run_dir: Path
     (``None`` for ``"none"``); its report lands in ``run.json`` once training starts."""
     if config.train.demonstrations == "none":
         return None
-    from evsafe.algos.demonstrations import DemonstrationWarmStart, collect_demonstrations
-    from evsafe.training.demonstrations import oracle_plans
 
     cache = config.train.demo_cache_dir or (run_dir.parent / "demonstration_cache")
     demos = collect_demonstrations(make_env(config, scenarios), oracle_plans(config, scenarios, cache_dir=cache))
