@@ -13,11 +13,11 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from evsafe.algos import BudgetAllocationCMDP, SACLagrangian
+from evsafe.algos.toy_cmdp import evaluate_deterministic
 
 #: The fast settings of the toy tests, with SACL's built-in multiplier cap and entropy coefficient.
 FAST = dict(learning_starts=200, batch_size=64, gamma=0.9, learning_rate=3e-3, ent_coef=0.001,
@@ -44,23 +44,6 @@ class _LambdaTrace(BaseCallback):
         return True
 
 
-def evaluate(model, T: int, n_episodes: int = 100, seed: int = 1000) -> tuple[float, float]:
-    """Mean episode reward and cost of the deterministic policy."""
-    env = BudgetAllocationCMDP(T)
-    rewards, costs = [], []
-    for k in range(n_episodes):
-        obs, _ = env.reset(seed=seed + k)
-        reward = cost = 0.0
-        done = False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, r, terminated, truncated, info = env.step(action)
-            reward, cost, done = reward + r, cost + info["cost"], terminated or truncated
-        rewards.append(reward)
-        costs.append(cost)
-    return float(np.mean(rewards)), float(np.mean(costs))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--T", type=int, nargs="+", default=[10, 96], help="episode lengths (steps)")
@@ -78,7 +61,7 @@ def main() -> None:
                 trace = _LambdaTrace(500)
                 model = SACLagrangian("MlpPolicy", BudgetAllocationCMDP(T), cost_limit=d, seed=seed,
                                       **FAST, **RULES[rule]).learn(args.steps, callback=trace)
-                reward, cost = evaluate(model, T)
+                reward, cost = evaluate_deterministic(model, BudgetAllocationCMDP(T), n_episodes=100)
                 within = abs(reward - reward_star) <= 0.1 * reward_star and abs(cost - d) <= 0.1 * d
                 print(f"{rule:14s} T {T:3d} seed {seed}: reward {reward:7.3f} ({100 * (reward / reward_star - 1):+5.1f} %) "
                       f"cost {cost:7.3f} ({100 * (cost / d - 1):+5.1f} %) within 10 %: {within!s:5s} "

@@ -21,6 +21,7 @@ from evsafe.algos import (
     SACLagrangian,
     TradeoffCMDP,
 )
+from evsafe.algos.toy_cmdp import evaluate_deterministic
 
 th.set_num_threads(1)
 
@@ -177,21 +178,9 @@ FAST = dict(learning_starts=200, batch_size=64, gamma=0.9, learning_rate=3e-3, e
             policy_kwargs=dict(net_arch=[32, 32]), lambda_max=20.0, cost_window_episodes=1, seed=0, device="cpu")
 
 
-def evaluate_budget_allocation(model, n_episodes: int = 50, seed: int = 1000) -> tuple[float, float]:
+def evaluate_budget_allocation(model, n_episodes: int = 50) -> tuple[float, float]:
     """Mean episode reward and cost of the deterministic policy on BudgetAllocationCMDP(BUDGET_T)."""
-    env = BudgetAllocationCMDP(BUDGET_T)
-    rewards, costs = [], []
-    for k in range(n_episodes):
-        obs, _ = env.reset(seed=seed + k)
-        reward = cost = 0.0
-        done = False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, r, terminated, truncated, info = env.step(action)
-            reward, cost, done = reward + r, cost + info["cost"], terminated or truncated
-        rewards.append(reward)
-        costs.append(cost)
-    return float(np.mean(rewards)), float(np.mean(costs))
+    return evaluate_deterministic(model, BudgetAllocationCMDP(BUDGET_T), n_episodes)
 
 
 def test_budget_allocation_optimum_is_the_hand_computed_threshold_rule():

@@ -30,24 +30,52 @@ import numpy as np
 from gymnasium import spaces
 
 
-class TradeoffCMDP(gym.Env):
+def _check_sizes(episode_length: Any, action_dim: Any) -> None:
+    for name, value in (("episode_length", episode_length), ("action_dim", action_dim)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+
+
+def evaluate_deterministic(model: Any, env: gym.Env, n_episodes: int, seed: int = 1000) -> tuple[float, float]:
+    """Mean undiscounted episode reward and ``info["cost"]`` sum of ``model.predict(obs, deterministic=True)``
+    over ``n_episodes`` episodes of ``env``, reset with seeds ``seed, seed + 1, ...``."""
+    rewards, costs = [], []
+    for k in range(n_episodes):
+        obs, _ = env.reset(seed=seed + k)
+        reward = cost = 0.0
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, r, terminated, truncated, info = env.step(action)
+            reward, cost, done = reward + r, cost + info["cost"], terminated or truncated
+        rewards.append(reward)
+        costs.append(cost)
+    return float(np.mean(rewards)), float(np.mean(costs))
+
+
+class _ToyCMDP(gym.Env):
+    """What both toy CMDPs share: ``T`` steps per episode, ``action_dim`` entries in [-1, 1] (averaged)."""
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, episode_length: int, action_dim: int, observation_space: spaces.Box):
+        _check_sizes(episode_length, action_dim)
+        self.episode_length = episode_length
+        self.observation_space = observation_space
+        self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(action_dim,), dtype=np.float32)
+        self._t = 0
+
+
+class TradeoffCMDP(_ToyCMDP):
     """Reward-vs-cost CMDP; see the module docstring for the analytic optimum.
 
     :param episode_length: ``T``, steps per episode (>= 1)
     :param action_dim: action dimension (>= 1; entries are averaged)
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
-
     def __init__(self, episode_length: int = 10, action_dim: int = 1):
-        if not isinstance(episode_length, int) or episode_length < 1:
-            raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
-        if not isinstance(action_dim, int) or action_dim < 1:
-            raise ValueError(f"action_dim must be a positive int, got {action_dim!r}")
-        self.episode_length = episode_length
-        self.observation_space = spaces.Box(low=np.array([-1.0, 0.0], dtype=np.float32), high=1.0, dtype=np.float32)
-        self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(action_dim,), dtype=np.float32)
-        self._t = 0
+        super().__init__(episode_length, action_dim,
+                         spaces.Box(low=np.array([-1.0, 0.0], dtype=np.float32), high=1.0, dtype=np.float32))
         self._x = 0.0
 
     def _obs(self) -> np.ndarray:
@@ -72,7 +100,7 @@ class TradeoffCMDP(gym.Env):
         return self._obs(), reward, False, truncated, {"cost": cost}
 
 
-class BudgetAllocationCMDP(gym.Env):
+class BudgetAllocationCMDP(_ToyCMDP):
     """Spend a per-episode budget on the steps where it is worth most (a continuous knapsack).
 
     Each step shows a value ``v_t ~ U(0, 1)`` (i.i.d., observed before acting). The agent picks
@@ -95,17 +123,8 @@ class BudgetAllocationCMDP(gym.Env):
     :param action_dim: action dimension (>= 1; entries are averaged)
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
-
     def __init__(self, episode_length: int = 10, action_dim: int = 1):
-        if not isinstance(episode_length, int) or episode_length < 1:
-            raise ValueError(f"episode_length must be a positive int, got {episode_length!r}")
-        if not isinstance(action_dim, int) or action_dim < 1:
-            raise ValueError(f"action_dim must be a positive int, got {action_dim!r}")
-        self.episode_length = episode_length
-        self.observation_space = spaces.Box(low=0.0, high=1.0, shape=(2,), dtype=np.float32)
-        self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(action_dim,), dtype=np.float32)
-        self._t = 0
+        super().__init__(episode_length, action_dim, spaces.Box(low=0.0, high=1.0, shape=(2,), dtype=np.float32))
         self._v = 0.0
 
     @staticmethod
