@@ -3,11 +3,8 @@ space, as a warm start of SACL, SAC and DDPG.
 
 The learners' actions (``action_mode="deadline_g2v"``, one action per station) cannot copy the
 oracle's per-charger powers, so each step is *tracked*: the action whose mapped station power is
-closest to the oracle's planned station charging power (:func:`tracking_action`). On the stressed
-preset's 12 validation days the tracked oracle costs 2,889.9 AUD with 15 AC violations, against
-2,636.8 AUD / 0 for the oracle itself and 3,416.5 AUD / 60 for the untrained policy's constant
-action 0 (``experiments/ablate.py --references``; docs/tuning.md): the action space can express
-most of the oracle's saving.
+closest to the oracle's planned station charging power (:func:`tracking_action`). How much of
+the oracle's saving that keeps is measured in docs/tuning.md (``experiments/ablate.py --references``).
 
 The warm start (:class:`DemonstrationWarmStart`, an SB3 callback, ``train.demonstrations:
 oracle``) runs at the start of ``learn`` and is the same for all three algorithms:

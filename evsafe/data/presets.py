@@ -22,17 +22,15 @@ all four calibration targets there.
     chargers (one EV each) are about 5 to 10 % of the households of a 3.7 MW feeder (at 2 to
     4 kW after-diversity peak demand per household), a higher but realistic EV share. 40
     chargers per station is the smallest multiple of 10 for which uncontrolled charging
-    averages at least 20 AC-violating bus-steps per train day (measured: 30 chargers 21.3 on
-    the train days, 14.5 on the test days; 40 chargers 32.0 and 27.5; docs/calibration.md).
-    Under its TOU tariff the perfect-foresight plan respects the limits almost for free (price
-    of safety 0.008 % on the test days).
+    averages at least 20 AC-violating bus-steps per train day (docs/calibration.md). Under its
+    TOU tariff the perfect-foresight plan respects the limits almost for free (docs/calibration.md).
 ``"stressed_spot"`` (the default)
     ``stressed`` under a spot pass-through buy tariff
     (:class:`~evsafe.data.tariffs.SpotPassThroughTariff`: each step's wholesale price plus
     0.12 AUD/kWh), every other input the same. Its negative midday prices pay the plan to draw
     what the weak buses cannot carry, so respecting the limits costs the perfect-foresight plan
-    13.2 % on the test days (AC-safe oracle 1,381.8 AUD against 1,220.3 without limits); it meets
-    all four calibration targets of docs/calibration.md.
+    a share of its cost (the price of safety, docs/calibration.md); it meets all four calibration
+    targets of docs/calibration.md.
 
 All presets use the base-load peak multiplier
 :data:`~evsafe.data.simbench_profiles.DEFAULT_PEAK_LOAD_MULTIPLIER` (0.59, daily

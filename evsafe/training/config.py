@@ -88,22 +88,19 @@ class AlgoSpec:
 #: the run's beta and training voltage model) of uncontrolled charging on the run's train days,
 #: so the budget is in the units of ``c_t`` at every beta and binds at each of them
 #: (:func:`evsafe.training.run.uncontrolled_daily_cost`). An explicit ``cost_limit`` number with
-#: ``cost_limit_fraction: null`` sets ``d`` directly. 0.05 was chosen on the stressed preset's 12
-#: validation days (docs/tuning.md, 3 seeds, exact AC): 54.3 +- 7.5 violating bus-steps at
-#: 3,113.9 AUD against 70.7 +- 14.5 at 3,095.1 with 0.1 (0.02: 60.3 +- 20.0 at 3,105.4).
+#: ``cost_limit_fraction: null`` sets ``d`` directly. Chosen on the stressed preset's validation
+#: days (docs/tuning.md has the study).
 COST_LIMIT_FRACTION = 0.05
 
-#: The algorithms. Built-in hyperparameters chosen by the measured studies in docs/tuning.md:
-#: 1-step returns (``n_steps`` 1; on the stressed validation days, 3 seeds each, cheaper than
-#: 16-step returns for all three: SACL 3,161 against 3,338 AUD, DDPG 3,167 against 3,452, SAC
-#: 3,302 against 3,367, inside SAC's spread; SACL sums costs over the same n steps); a fixed entropy
-#: coefficient of 0.001 for SAC and SACL (0.01 under the paper's formulation; with the energy
-#: credit of ``train.energy_credit_aud_per_kwh`` the per-step rewards are about ten times smaller
-#: and 0.01 keeps the policy near its random start); for SACL a slow multiplier (``lambda_lr``
-#: 1e-3, ``lambda_max`` 20: a runaway lambda of 50 was measured with 0.05) and two cost critics
-#: aggregated by max; ``cost_limit`` (SACL's ``d``, a "small tolerance" in the paper) from
-#: :data:`COST_LIMIT_FRACTION`; ``cost_penalty_mu`` 10 AUD per unit of safety cost for the penalty
-#: baselines SAC and DDPG; DDPG action noise std 0.1 (of the action range [-1, 1]).
+#: The algorithms and their built-in hyperparameters (the studies that chose them: docs/tuning.md):
+#: 1-step returns (``n_steps`` 1; SACL sums its costs over the same steps); a fixed entropy
+#: coefficient of 0.001 for SAC and SACL (with the energy credit of
+#: ``train.energy_credit_aud_per_kwh`` the per-step rewards are small, and a larger coefficient keeps
+#: the policy near its random start); for SACL a slow, capped multiplier (``lambda_lr`` 1e-3,
+#: ``lambda_max`` 20) and two cost critics aggregated by max; ``cost_limit`` (SACL's ``d``, a
+#: "small tolerance" in the paper) from :data:`COST_LIMIT_FRACTION`; ``cost_penalty_mu`` 10 AUD per
+#: unit of safety cost for the penalty baselines SAC and DDPG; DDPG action noise std 0.1 (of the
+#: action range [-1, 1]).
 ALGO_TABLE: dict[str, AlgoSpec] = {
     "sacl": AlgoSpec(
         "sacl", "evsafe.algos:SACLagrangian",
