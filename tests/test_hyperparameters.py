@@ -72,3 +72,16 @@ def test_cli_refuses_a_wrongly_typed_hyperparameter_in_one_line_before_a_run_fol
     assert "algos.sac.batch_size: expected an integer >= 1, got 'big'" in proc.stderr, proc.stderr
     assert str(yaml_path) in proc.stderr
     assert not out.exists()
+
+
+def test_train_freq_from_yaml_reaches_sb3_as_its_tuple():
+    from stable_baselines3.common.type_aliases import TrainFrequencyUnit
+
+    from evsafe.training.builders import build_scenarios
+    from evsafe.training.run import build_model, make_env
+
+    config = with_overrides(ExperimentConfig(), algo="sac", data={"preset": "paper", "n_days": 5, "validation_days": 1},
+                            algo_params={"sac": {"train_freq": [2, "episode"], "net_arch": [8]}})  # a YAML list
+    scenarios = build_scenarios(config)
+    model = build_model(config, make_env(config, scenarios), tensorboard_log=None, scenarios=scenarios)
+    assert model.train_freq.frequency == 2 and model.train_freq.unit == TrainFrequencyUnit.EPISODE

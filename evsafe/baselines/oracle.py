@@ -75,7 +75,6 @@ class ACModelCache:
     def get(self, env: Any):
         """The AC model of ``env``'s network (rebuilt when the network object changes)."""
         if self._model is None or self._network is not env.network:
-
             self._model = LightSimAC(env.network, tol_pu=env.config.ac_tol_pu)
             self._network = env.network
         return self._model

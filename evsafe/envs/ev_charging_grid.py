@@ -397,7 +397,6 @@ class EVChargingGridEnv(gym.Env):
         config = (config or EVChargingGridConfig()).replace(**kwargs) if kwargs else (config or EVChargingGridConfig())
         self.config = config
         if network is None:
-
             network = load_network(config.network)
         self.network = network
 

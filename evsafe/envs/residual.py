@@ -223,7 +223,6 @@ class ResidualAction(gym.Wrapper):
             if self._make_shadow_env is not None:
                 self._shadow = self._make_shadow_env()
             else:
-
                 inner = self.env.unwrapped
                 self._shadow = EVChargingGridEnv(config=inner.config, scenarios=scenarios, network=inner.network)
         return self._shadow

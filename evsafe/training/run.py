@@ -82,7 +82,6 @@ def make_env(config: ExperimentConfig, scenarios, base_cache: Any = None) -> gym
 
     env: gym.Env = EVChargingGridEnv(config=system_env_config(config), scenarios=scenarios)
     if config.safety_filter.enabled:
-
         env = SafetyFilter(env, config.safety_filter)
     env = wrap_residual(env, config, base_cache)
     env = Monitor(env)
@@ -104,7 +103,6 @@ def training_vec_env(config: ExperimentConfig) -> str:
     if config.train.n_envs == 1:
         return "single"
     if config.train.vec_env == "auto":
-
         single_only = (config.safety_filter.enabled or config.env.action_mode not in ACTION_MODE_CODES
                        or config.train.base != "none")
         return "dummy" if single_only else "batched"
@@ -121,7 +119,6 @@ def make_training_env(config: ExperimentConfig, scenarios) -> gym.Env | VecEnv:
     if kind == "single":
         return make_env(config, scenarios)
     if kind == "batched":
-
         return make_batched_training_env(config, scenarios)
     cache = base_action_cache(config)  # the copies share the base's actions of each day
     return DummyVecEnv([lambda: make_env(config, scenarios, cache) for _ in range(config.train.n_envs)])
@@ -192,6 +189,8 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
         if scenarios is None:
             raise ValueError("build_model: cost_limit_fraction needs the run's scenarios to price uncontrolled charging")
         params["cost_limit"] = resolved_cost_limit(config, scenarios)
+    if isinstance(params.get("train_freq"), list):  # YAML has no tuples: SB3 takes (n, "step" | "episode")
+        params["train_freq"] = tuple(params["train_freq"])
     policy_kwargs = dict(params.pop("policy_kwargs", {}) or {})
     policy_kwargs.setdefault("net_arch", list(extra["net_arch"]))
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
@@ -201,7 +200,6 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
         policy = {"sac": SharedChargerSACPolicy, "sacl": SharedChargerSACLagrangianPolicy}[config.algo]
         policy_kwargs.update(env_layout_kwargs(env), hidden=config.train.features_hidden)
     elif config.train.features != "flat":
-
         policy_kwargs.update(station_features_kwargs(env, config.train.features, hidden=config.train.features_hidden))
     common = dict(env=env, seed=config.seed, tensorboard_log=tensorboard_log, verbose=0,
                   policy_kwargs=policy_kwargs, device="cpu")
@@ -464,7 +462,6 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
     steps_per_day = scenarios.days("train")[0].n_steps
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback(run_dir / "episodes.csv", log_cost=not config.spec.logs_cost)]
     if config.train.eval_every_episodes > 0:
-
         cache = base_action_cache(config)
 
         def eval_env(days_of):
@@ -498,7 +495,6 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
                                                    run_dir / "validation_curve.csv", every, steps_per_day,
                                                    log_prefix="validation", **selection))
     if config.train.base != "none" and config.train.residual_actor_warmup_days > 0:
-
         callbacks.append(ActorWarmup(config.train.residual_actor_warmup_days * steps_per_day))
     if config.train.checkpoint_every_episodes > 0:
         callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day))
