@@ -71,6 +71,7 @@ def test_failed_run_is_retried_once_then_reported(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time
 def test_ray_and_local_backends_write_identical_tables(tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
     config = _config(tmp_path)
@@ -114,6 +115,7 @@ def test_a_sweep_started_again_reuses_every_finished_task_and_writes_the_same_ta
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time
 def test_ray_retries_a_task_whose_worker_died(tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'evsafe[ray]')")
     marker = str(tmp_path / "died_once")
