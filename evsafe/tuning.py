@@ -123,7 +123,6 @@ def tune(options: TuneOptions, out_dir: str | Path, base: ExperimentConfig | Non
         config = trial_config(base, options.algo, params, options.budget_days, options.seed)
         run_dir = out / "trials" / f"trial_{trial.number:03d}"
         if (run_dir / "run.json").exists():  # a trial interrupted earlier: start it afresh
-
             shutil.rmtree(run_dir)
         train(config, run_dir)
         result, _ = evaluate_run(run_dir, days="validation")

@@ -605,12 +605,9 @@ def config_from_dict(raw: Mapping[str, Any], source: str = "<dict>") -> Experime
         algos = raw.get("algos") or {}
         if not isinstance(algos, Mapping):
             raise ValueError(f"algos: expected a mapping, got {type(algos).__name__}")
-        seed = raw.get("seed", 0)
-        if not isinstance(seed, int) or isinstance(seed, bool):
-            raise ValueError(f"seed: expected an integer, got {seed!r}")
         return ExperimentConfig(
             algo=raw.get("algo", "sacl"),
-            seed=seed,
+            seed=raw.get("seed", 0),  # type and range checked by ExperimentConfig
             env=build_env_config(env),
             data=_typed(DataConfig, raw.get("data"), "data"),
             train=_typed(TrainConfig, raw.get("train"), "train"),

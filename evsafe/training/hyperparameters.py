@@ -17,6 +17,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from evsafe.algos.lagrange import LAMBDA_MODELS, LAMBDA_UPDATES
+from evsafe.algos.sac_lagrangian import CONSTRAINT_ESTIMATES, EPISODE_ENDS
+
 
 @dataclass(frozen=True)
 class Rule:
@@ -140,16 +143,16 @@ HYPERPARAMETER_RULES: dict[str, Rule] = {
     "cost_limit": optional(number(0.0)),
     "cost_key": Rule("a non-empty string (the info key of the step cost)", lambda v: isinstance(v, str) and len(v) > 0),
     "gamma_c": optional(number(0.0, 1.0, high_open=True)),
-    "constraint_estimate": choice("episode", "critic"),
+    "constraint_estimate": choice(*CONSTRAINT_ESTIMATES),
     "cost_window_episodes": integer(1),
     "episode_length_steps": optional(integer(1)),
-    "episode_end": choice("terminated", "truncated"),
-    "lambda_model": choice("scalar", "network"),
+    "episode_end": choice(*EPISODE_ENDS),
+    "lambda_model": choice(*LAMBDA_MODELS),
     "lambda_net_arch": optional(layers()),
     "lambda_init": number(0.0),
     "lambda_lr": number(0.0, low_open=True),
     "lambda_max": optional(number(0.0)),
-    "lambda_update": choice("gradient", "pid", "relative"),
+    "lambda_update": choice(*LAMBDA_UPDATES),
     "pid_kp": number(0.0),
     "pid_ki": number(0.0),
     "pid_kd": number(0.0),

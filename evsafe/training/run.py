@@ -196,7 +196,6 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
     policy_kwargs.setdefault("activation_fn", torch.nn.ReLU)  # paper: two hidden layers, ReLU
     policy: Any = "MlpPolicy"
     if config.train.features == "charger_shared":  # one actor and critic shared by every charger
-
         policy = {"sac": SharedChargerSACPolicy, "sacl": SharedChargerSACLagrangianPolicy}[config.algo]
         policy_kwargs.update(env_layout_kwargs(env), hidden=config.train.features_hidden)
     elif config.train.features != "flat":
@@ -209,7 +208,6 @@ def build_model(config: ExperimentConfig, env: gym.Env | VecEnv, tensorboard_log
         common["action_noise"] = NormalActionNoise(mean=np.zeros(n_act), sigma=sigma * np.ones(n_act))
     model = spec.model_class()(policy, **common, **params)
     if config.train.base != "none":  # residual: the untrained deterministic policy is the base
-
         zero_actor_output(model)
     return model
 
@@ -258,7 +256,6 @@ class EpisodeMetricsCallback(BaseCallback):
                     continue
                 self.logger.record(f"rollout/ep_{key}_mean", float(np.mean([r[key] for r in self._recent])))
         return True
-
 
 
 #: Columns of ``learning_curve.csv``: the Table I metrics of the held-out days at each evaluation.
@@ -467,7 +464,6 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
         def eval_env(days_of):
             env = EVChargingGridEnv(config=system_env_config(config), scenarios=days_of)
             if config.safety_filter.enabled:  # the held-out days see the system the run trains: policy + filter
-
                 env = SafetyFilter(env, config.safety_filter)
             return wrap_residual(env, config, cache)
 
