@@ -219,6 +219,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     )
     table = evsafe.reproduce.reproduce(options, out_dir=Path(args.out), base_config=base)
     print(table)
+    print(f"Table I in {Path(args.out) / 'table1.md'} (and table1.csv), figures and runs in {args.out}/")
     return 0
 
 

@@ -52,13 +52,14 @@ import pandas as pd
 import torch
 
 from evsafe import atomic
+from evsafe.data.scenario_set import DEFAULT_N_DAYS
 from evsafe.evaluation import evaluate, make_eval_env
 from evsafe.figures import make_figures
 from evsafe.sweep import map_runs
 from evsafe.training.builders import build_scenarios, load_model, reference_env_config
 from evsafe.training.config import ALGOS, ExperimentConfig, config_from_dict, with_overrides
 from evsafe.training.evaluate import evaluate_baseline, evaluate_run
-from evsafe.training.run import train_or_resume
+from evsafe.training.run import fill_base_cache, train_or_resume
 
 #: Metric columns of Table I (per policy: the total over the test days): VVN / VVA under exact AC
 #: (the judge), the same under LinDistFlow beside them.
@@ -82,13 +83,16 @@ FILTERED_TRAINING_SEEDS = 1
 FILTER_SUFFIX = "+filter"
 
 #: ``--quick``: what changes from the built-in full configuration (``evsafe config`` prints it)
-#: so the sweep finishes in minutes on a laptop (same method, smaller budget):
+#: so the sweep finishes in minutes on a laptop (same method and rows, smaller budget):
 #: 20 training days per run, a 2-day random warm-up, a held-out evaluation every 5 days (Fig. 5), one seed;
 #: a residual learner's actor is held for the first 4 days (a fifth of the run, as 40 of the full 200).
+#: On the embedded default the scenario set shrinks to 20 days (16 train, of which 3 validation,
+#: and 4 test days, against 60 / 12 / 15); with data files only the validation days shrink.
 QUICK_OVERRIDES: dict[str, Any] = {
     "train": {"episodes": 20, "eval_every_episodes": 5, "checkpoint_every_episodes": 10,
               "residual_actor_warmup_days": 4},
     "algos": {algo: {"learning_starts": 192} for algo in ALGOS},
+    "data": {"n_days": 20, "validation_days": 3},
 }
 QUICK_SEEDS = 1
 FULL_SEEDS = 5
@@ -244,6 +248,28 @@ class BaselineSpec:
         return self.name + (FILTER_SUFFIX if self.safety_filter else "")
 
 
+@dataclass(frozen=True)
+class BaseCacheSpec:
+    """One shard of the residual runs' shadow base (picklable): plays ``train.base`` of ``config`` on
+    every ``n_shards``-th day a residual run reads, from day ``shard`` on, into ``train.base_cache_dir``
+    (:func:`evsafe.training.run.fill_base_cache`). The sweep schedules one shard per worker before
+    the training runs, so the base plays each day once instead of once per residual run."""
+
+    config: dict[str, Any] = field(compare=False)
+    shard: int = 0
+    n_shards: int = 1
+
+
+def base_cache_specs(specs: list[RunSpec], n_shards: int) -> list[BaseCacheSpec]:
+    """``n_shards`` shards filling the shadow base cache of the residual runs among ``specs``
+    (none without a residual run in ``"shadow"`` base mode). The residual runs of a sweep share one base and one cache, so
+    the first one's config stands for all."""
+    residual = [spec for spec in specs if spec.base != "none" and spec.config["train"]["base_mode"] == "shadow"]
+    if not residual:
+        return []
+    return [BaseCacheSpec(residual[0].config, shard, n_shards) for shard in range(n_shards)]
+
+
 #: The reference policies that take longest (LP solves per day or per step): scheduled before the
 #: training runs so that they finish while the runs train; the others follow the runs.
 SLOW_REFERENCE_POLICIES: tuple[str, ...] = ("mpc", "oracle", "oracle_unconstrained")
@@ -286,13 +312,18 @@ def _task_folder(spec: RunSpec | BaselineSpec) -> Path:
     return Path(spec.out_dir if isinstance(spec, BaselineSpec) else spec.run_dir)
 
 
-def _run_task(spec: RunSpec | BaselineSpec) -> dict[str, Any]:
-    """What the sweep's workers run: a reference-policy evaluation or a training run.
+def _run_task(spec: RunSpec | BaselineSpec | BaseCacheSpec) -> dict[str, Any]:
+    """What the sweep's workers run: a reference-policy evaluation, a shard of the shadow base
+    cache, or a training run.
 
     A task whose folder holds a :data:`SWEEP_RESULT` with the same digest (a finished task of an
     earlier, interrupted sweep with the same settings) returns that result unchanged; a finished
     task writes it (atomically) for the next time. Failed runs are not stored: they run again.
     """
+    if isinstance(spec, BaseCacheSpec):  # its result is the cache itself, which it skips where filled
+        torch.set_num_threads(1)
+        config = config_from_dict(spec.config, source="shadow base cache")
+        return {"days": fill_base_cache(config, shard=spec.shard, n_shards=spec.n_shards)}
     path = _task_folder(spec) / SWEEP_RESULT
     digest = _task_digest(spec)
     if path.exists():
@@ -303,13 +334,13 @@ def _run_task(spec: RunSpec | BaselineSpec) -> dict[str, Any]:
                 return stored["result"]
         except (pickle.UnpicklingError, EOFError, AttributeError, KeyError, TypeError):
             pass  # damaged or from another version: the task runs again
-    result = run_baseline(spec) if isinstance(spec, BaselineSpec) else _run_with_retry(spec)
+    result = run_baseline(spec) if isinstance(spec, BaselineSpec) else run_with_retry(spec)
     if result.get("status", "ok") == "ok":
         atomic.write_with(path, lambda tmp: tmp.write_bytes(pickle.dumps({"digest": digest, "result": result})))
     return result
 
 
-def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
+def run_with_retry(spec: RunSpec) -> dict[str, Any]:
     """:func:`run_one`, retried once; a second failure becomes a ``status="failed"`` row."""
     error = ""
     for _attempt in range(2):
@@ -323,8 +354,13 @@ def _run_with_retry(spec: RunSpec) -> dict[str, Any]:
 
 def quick_config(base: ExperimentConfig | None = None) -> ExperimentConfig:
     """``base`` (default: the built-in full configuration) with :data:`QUICK_OVERRIDES` applied."""
-    return with_overrides(base or ExperimentConfig(), algo_params=QUICK_OVERRIDES["algos"],
-                          train=QUICK_OVERRIDES["train"], source="quick settings")
+    base = base or ExperimentConfig()
+    # the quick set is never larger than the base's (a tiny test config stays tiny)
+    data = {"validation_days": min(QUICK_OVERRIDES["data"]["validation_days"], base.data.validation_days)}
+    if all(path is None for path in base.data.resolved_files().values()):  # data.n_days sizes the embedded default only
+        data["n_days"] = min(QUICK_OVERRIDES["data"]["n_days"], base.data.n_days or DEFAULT_N_DAYS)
+    return with_overrides(base, algo_params=QUICK_OVERRIDES["algos"], train=QUICK_OVERRIDES["train"],
+                          data=data, source="quick settings")
 
 
 def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
@@ -332,11 +368,11 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     """Run the sweep, write the tables and figures, and return Table I as markdown."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    base = base_config or ExperimentConfig()
-    if options.quick:
-        base = quick_config(base)
-    base = with_overrides(base, episodes=options.episodes, data_dir=options.data_dir, preset=options.preset,
+    base = with_overrides(base_config or ExperimentConfig(), data_dir=options.data_dir, preset=options.preset,
                           source="reproduce options")
+    if options.quick:
+        base = quick_config(base)  # after data_dir: with data files the quick set keeps their days
+    base = with_overrides(base, episodes=options.episodes, source="reproduce options")
     n_seeds = options.seeds if options.seeds is not None else _template_seeds(options.quick)
     if n_seeds < 1:
         raise ValueError(f"--seeds must be >= 1, got {n_seeds}")
@@ -347,7 +383,8 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
                         evaluate_filtered=options.safety_filter, residual_base=options.residual_base)
     references = baseline_specs(base, out_dir, options.safety_filter)
     slow = [r for r in references if r.name in SLOW_REFERENCE_POLICIES]
-    tasks = [*slow, *specs, *(r for r in references if r.name not in SLOW_REFERENCE_POLICIES)]
+    cache_shards = base_cache_specs(specs, n_shards=max(int(options.workers), 1))
+    tasks = [*slow, *cache_shards, *specs, *(r for r in references if r.name not in SLOW_REFERENCE_POLICIES)]
     results = map_runs(_run_task, tasks, backend=options.backend, workers=options.workers,
                        address=options.address, progress=options.progress)
     rows = [row for task, row in zip(tasks, results, strict=True) if isinstance(task, RunSpec)]

@@ -24,7 +24,7 @@ from pathlib import Path
 import pandas as pd
 
 from evsafe.data.presets import PRESET_NAMES
-from evsafe.reproduce import RunSpec, _run_with_retry, available_cores
+from evsafe.reproduce import RunSpec, run_with_retry, available_cores
 from evsafe.sweep import map_runs
 from evsafe.training.config import ALGOS, ExperimentConfig, with_overrides
 
@@ -52,7 +52,7 @@ def main() -> None:
                                     source=f"{args.algo} seed {seed} trained under {model}")
             run_dir = (out / "runs" / model / f"{args.algo}_seed{seed}").resolve()
             specs.append(RunSpec(args.algo, seed, float(config.env.beta), config.to_dict(), str(run_dir)))
-    rows = map_runs(_run_with_retry, specs, backend="local", workers=args.workers, progress=False)
+    rows = map_runs(run_with_retry, specs, backend="local", workers=args.workers, progress=False)
     runs = pd.DataFrame(rows)
     runs["training_model"] = [m for m in args.models for _ in range(args.seeds)]
     runs.to_csv(out / "runs.csv", index=False)

@@ -3,7 +3,7 @@
 # feasible interval), the paper's observation, one trading action per station, no reward credit,
 # one env, scalar Lagrange multiplier, 100 training days, the paper's layout (data.preset: paper)
 # and its voltage model (LinDistFlow) in training. Hyperparameters are the ones tuned for
-# this formulation in docs/tuning.md (16-step returns, fixed entropy 0.01).
+# this formulation in the first tuning study (CHANGELOG.md, 2026-12-13) (16-step returns, fixed entropy 0.01).
 #   evsafe reproduce --config experiments/table1_paper.yaml --out results/paper
 algo: sacl
 seed: 0

@@ -20,7 +20,7 @@ class BatteryConfig:
     * ``e_min_fraction = 0.1``, ``e_max_fraction = 0.9``: a 10-90 % state-of-charge
       window, the usual operating band kept by smart-charging studies to limit battery
       ageing; it caps one session's deliverable energy at 48 kWh. The fitting script
-      ``experiments/fit_acn_sessions.py`` prints the share of ACN demands above that cap
+      ``python -m evsafe.data.fit acn`` prints the share of ACN demands above that cap
       (measured: 2.7 % of the 1,668 Jan-Feb 2020 Caltech sessions).
     * ``eta_ch = eta_dis = 0.95``: one-way AC charger + on-board charger efficiency
       of the order reported for 11-22 kW AC charging; an assumption.

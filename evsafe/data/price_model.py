@@ -1,6 +1,6 @@
 """Statistical day profile of the wholesale price, fitted to AEMO data (the embedded default).
 
-Fitted by ``experiments/fit_aemo_prices.py`` into ``evsafe/data/params/aemo_prices.json``:
+Fitted by ``python -m evsafe.data.fit aemo`` into ``evsafe/data/params/aemo_prices.json``:
 for each hour of day (interval start, NEM time) the empirical quantiles of the hourly
 mean regional reference price (AUD/MWh) at :data:`QUANTILE_LEVELS`, and the lag-1 (one
 hour) autocorrelation ``rho`` of the normal scores of those prices.
@@ -45,7 +45,7 @@ class WholesalePriceModel:
 
     @classmethod
     def from_json(cls, path: str | Path) -> WholesalePriceModel:
-        """Read a file written by ``experiments/fit_aemo_prices.py``; ``ValueError`` naming the
+        """Read a file written by ``python -m evsafe.data.fit aemo``; ``ValueError`` naming the
         file and field when malformed."""
         path = Path(path)
         try:

@@ -1,7 +1,7 @@
 """Statistical EV-session generator fitted to Caltech ACN-Data (the embedded default).
 
 Model, per day type (weekday Mon-Fri / weekend Sat-Sun), fitted by
-``experiments/fit_acn_sessions.py`` and stored in ``evsafe/data/params/acn_sessions.json``:
+``python -m evsafe.data.fit acn`` and stored in ``evsafe/data/params/acn_sessions.json``:
 
 * sessions per day: each day draws one site-wide intensity factor ``g ~ Gamma(k, 1/k)``
   (mean 1; ``k`` fitted from the over-dispersion of the daily session counts, Poisson
@@ -130,7 +130,7 @@ class SessionModel:
 
     @classmethod
     def from_json(cls, path: str | Path) -> SessionModel:
-        """Read a parameter file written by ``experiments/fit_acn_sessions.py``; ``ValueError`` naming
+        """Read a parameter file written by ``python -m evsafe.data.fit acn``; ``ValueError`` naming
         the file and field when it is malformed."""
         path = Path(path)
         try:

@@ -55,14 +55,14 @@ _BATCH_INFO_KEYS = (*_INFO_KEYS, "TimeLimit.truncated")
 #: held by each sub-env's ``StepInfo`` from the start
 _EAGER_INFO_KEYS = ("cost", "TimeLimit.truncated")
 #: the array entries (per station, charger or bus), in ``_INFO_KEYS`` order: row views of ``(K, ...)`` arrays on first use
-_ARRAY_INFO_KEYS = ("trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw",
+ARRAY_INFO_KEYS = ("trade_kw", "grid_import_kw", "grid_export_kw", "pv_kw", "ev_kw", "station_net_kw",
                     "station_cost_aud", "charger_kw", "ev_energy_kwh", "battery_delta_kwh", "departing",
                     "clipped_kw_per_charger", "voltages")
 #: the other scalar entries, in ``_BATCH_INFO_KEYS`` order: python numbers from ``(K,)`` arrays on first use
-_LAZY_SCALAR_KEYS = tuple(key for key in _INFO_KEYS if key not in _EAGER_INFO_KEYS and key not in _ARRAY_INFO_KEYS)
-_LAZY_SET = frozenset(_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS)
-#: ``(key, position in _LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS, or -1 for an eager key)`` in ``_BATCH_INFO_KEYS`` order
-_FILL_ORDER = tuple((key, (_LAZY_SCALAR_KEYS + _ARRAY_INFO_KEYS).index(key) if key in _LAZY_SET else -1)
+LAZY_SCALAR_KEYS = tuple(key for key in _INFO_KEYS if key not in _EAGER_INFO_KEYS and key not in ARRAY_INFO_KEYS)
+_LAZY_SET = frozenset(LAZY_SCALAR_KEYS + ARRAY_INFO_KEYS)
+#: ``(key, position in LAZY_SCALAR_KEYS + ARRAY_INFO_KEYS, or -1 for an eager key)`` in ``_BATCH_INFO_KEYS`` order
+_FILL_ORDER = tuple((key, (LAZY_SCALAR_KEYS + ARRAY_INFO_KEYS).index(key) if key in _LAZY_SET else -1)
                     for key in _BATCH_INFO_KEYS)
 
 
@@ -83,7 +83,7 @@ class StepInfo(dict):
     msgpack) see the two stored entries until something has made the dict add the rest; call
     ``info.copy()`` first there. Until then an info also keeps its step's batch arrays alive
     (all K rows). Built eagerly, the 64 dicts of a K = 64 step cost about 150 us, most of the
-    batched step on the paper layout (measured, ``experiments/bench_env.py --info-cost``). A
+    batched step on the paper layout (measured, ``benchmarks/bench_env.py --info-cost``). A
     ``StepInfo`` made directly (``StepInfo(...)``) is a plain dict with nothing to add.
     """
 
@@ -212,11 +212,11 @@ class StepInfo(dict):
 
 def step_infos(cost: np.ndarray, scalars: Sequence[np.ndarray], arrays: Sequence[np.ndarray]) -> list[StepInfo]:
     """One :class:`StepInfo` per sub-env of a step: ``cost`` ``(K,)``, the step's other scalar
-    entries (one ``(K,)`` array per key of :data:`_LAZY_SCALAR_KEYS`, in that order) and its
-    arrays (one ``(K, ...)`` array per key of :data:`_ARRAY_INFO_KEYS`)."""
-    if len(scalars) != len(_LAZY_SCALAR_KEYS) or len(arrays) != len(_ARRAY_INFO_KEYS):
+    entries (one ``(K,)`` array per key of :data:`LAZY_SCALAR_KEYS`, in that order) and its
+    arrays (one ``(K, ...)`` array per key of :data:`ARRAY_INFO_KEYS`)."""
+    if len(scalars) != len(LAZY_SCALAR_KEYS) or len(arrays) != len(ARRAY_INFO_KEYS):
         raise ValueError(f"step_infos: {len(scalars)} scalar and {len(arrays)} array columns for "
-                         f"{len(_LAZY_SCALAR_KEYS)} scalar and {len(_ARRAY_INFO_KEYS)} array info keys")
+                         f"{len(LAZY_SCALAR_KEYS)} scalar and {len(ARRAY_INFO_KEYS)} array info keys")
     batch = (scalars, arrays)
     infos = []
     for k, c in enumerate(cost.tolist()):

@@ -6,7 +6,7 @@ formulation), each on the first ``--days`` test days of a preset, judged under e
 seconds per day, the Table I totals (cost AUD, unmet kWh, AC VVN) and each back end's speed-up
 over ``cvxpy``.
 
-    python experiments/bench_mpc.py --preset stressed_spot --days 3 [--backends warm,highs,cvxpy]
+    python -m benchmarks.bench_mpc --preset stressed_spot --days 3 [--backends warm,highs,cvxpy]
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ the interpolated and direct counts must agree).
 
 Usage::
 
-    python experiments/calibrate_base_load.py
+    python experiments/lab/calibrate_base_load.py
 """
 
 from __future__ import annotations

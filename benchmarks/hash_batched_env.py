@@ -1,10 +1,10 @@
 """Fingerprint of BatchedEVChargingGrid's transitions: one SHA-256 per configuration over the
 bytes of every observation, reward, done flag and ``info`` value of a seeded run.
 
-    python experiments/hash_batched_env.py
+    python -m benchmarks.hash_batched_env
 
 Run it in two checkouts (for example ``git worktree add /tmp/ref <commit>`` and
-``PYTHONPATH=/tmp/ref python experiments/hash_batched_env.py``) and compare the lines: equal
+``PYTHONPATH=/tmp/ref python -m benchmarks.hash_batched_env``) and compare the lines: equal
 hashes mean the two versions step the batched env identically, to the last bit and the sign of
 every zero. Each configuration: 7 sub-envs, the embedded default scenarios with 12 days (so the
 day stacks grow past their first 8 slots), ``seed(5)``, 300 steps of uniform random actions from

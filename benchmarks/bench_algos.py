@@ -19,7 +19,7 @@ SACLagrangian's policy optimisers use PyTorch's fused Adam where available (its 
 uses SB3's default (plain Adam) unless ``--sac-fused-adam`` gives it the same optimiser, which
 isolates the cost of the constrained-RL machinery itself.
 
-    python experiments/bench_algos.py [--env auto|grid|toy] [--steps 2000] [--seeds 0 1] [--net 256 256]
+    python -m benchmarks.bench_algos [--env auto|grid|toy] [--steps 2000] [--seeds 0 1] [--net 256 256]
                                       [--lambda-model scalar|network] [--sac-fused-adam]
 """
 

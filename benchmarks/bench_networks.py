@@ -17,7 +17,7 @@ greedy trading, extended observation) and each network's default base load (``ba
 One process; numpy's BLAS and torch on one thread each. Best of ``--repeats`` (least disturbed by
 other load), the networks timed in turn within each repeat. Writes ``--out``/networks_throughput.csv and networks_throughput.png.
 
-    python experiments/bench_networks.py [--out docs/results/networks_throughput] [--env-steps 3000]
+    python -m benchmarks.bench_networks [--out docs/results/networks_throughput] [--env-steps 3000]
                                          [--train-days 8] [--repeats 2]
 """
 
@@ -37,8 +37,8 @@ from pathlib import Path
 
 import pandas as pd
 import torch
-from bench_env import steps_per_second  # experiments/ is on sys.path when run as a script
 
+from benchmarks.bench_env import steps_per_second
 from evsafe.envs.ev_charging_grid import EVChargingGridEnv
 from evsafe.training.builders import build_scenarios
 from evsafe.training.config import config_from_dict

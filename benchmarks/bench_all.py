@@ -1,9 +1,9 @@
 """All benchmarks in one run on the current machine (not a test: it prints measured numbers).
 
 1. Env steps per second per voltage model and the speed-up over pandapower
-   (``experiments/bench_env.py``).
+   (``benchmarks/bench_env.py``).
 2. Training steps per second of SAC and SACLagrangian on the grid env and their ratio
-   (``experiments/bench_algos.py``).
+   (``benchmarks/bench_algos.py``).
 3. Wall time of ``evsafe reproduce --quick`` with 1 and 2 workers on the local process pool
    and on a local Ray instance, and the 1 -> 2 worker speed-up of each backend.
 4. With ``--full-sweep``: wall time of the full ``evsafe reproduce`` (the built-in settings: 3
@@ -11,7 +11,7 @@
    on the local pool with ``--full-workers`` workers (default 2), against the 40-minute target;
    the folder is kept when ``--full-out`` names one.
 
-    python experiments/bench_all.py [--quick-episodes N] [--skip-sweep] [--full-sweep [--full-out DIR]]
+    python -m benchmarks.bench_all [--quick-episodes N] [--skip-sweep] [--full-sweep [--full-out DIR]]
 
 ``--quick-episodes`` overrides the training episodes of every run of the timed sweeps
 (default: the ``--quick`` setting, 20). Each sweep writes into a fresh temporary folder.
@@ -28,12 +28,13 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parents[1]
 
 
 def run_script(name: str, *args: str) -> None:
+    """Run ``python -m benchmarks.<name>`` from the repository root."""
     print(f"\n## {name} {' '.join(args)}\n", flush=True)
-    subprocess.run([sys.executable, str(HERE / name), *args], check=True)
+    subprocess.run([sys.executable, "-m", f"benchmarks.{name}", *args], check=True, cwd=REPO)
 
 
 def time_sweep(backend: str, workers: int, episodes: int | None) -> float:
@@ -65,8 +66,8 @@ def main() -> None:
     args = parser.parse_args()
     print(f"# evsafe benchmarks on {platform.node()}: {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs, Python {platform.python_version()}")
-    run_script("bench_env.py")
-    run_script("bench_algos.py", "--env", "grid")
+    run_script("bench_env")
+    run_script("bench_algos", "--env", "grid")
     if not args.skip_sweep:
         print("\n## evsafe reproduce --quick wall time\n")
         print("| backend | 1 worker (s) | 2 workers (s) | speed-up 1 -> 2 |")

@@ -1,6 +1,6 @@
 """Where a training run's wall time goes: gradient steps, env rollouts, evaluations.
 
-    python experiments/profile_training.py [--algo sacl] [--episodes 40] [--eval-every 20] [--vec-env auto]
+    python -m benchmarks.profile_training [--algo sacl] [--episodes 40] [--eval-every 20] [--vec-env auto]
 
 Trains the built-in settings (the default preset ``stressed_spot``, exact AC) for ``--episodes`` days into a temporary
 folder under :mod:`cProfile` and prints the cumulative seconds of SB3's ``train`` (the gradient

@@ -8,7 +8,7 @@ and the idle network's minimum voltage (p.u., exact AC, lightsim2grid) and AC-vi
 ``p_mw x pload(t)``, ``q_mvar x qload(t)`` without evsafe's scaling (not an env option).
 docs/networks.md quotes the output.
 
-    python experiments/compare_base_load.py [--networks 1-MV-semiurb--0-sw 1-MV-rural--0-sw]
+    python experiments/lab/compare_base_load.py [--networks 1-MV-semiurb--0-sw 1-MV-rural--0-sw]
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ actions in [-1, 1] drawn up front from a seeded numpy generator (so the action s
 timed), ``reset`` included whenever a day ends. Every model runs in the same process and the
 speed-up is relative to the ``"pandapower"`` model measured in this run.
 
-    python experiments/bench_env.py [--steps 20000] [--pandapower-steps 300] [--repeats 3] [--filter-steps 5000]
-    python experiments/bench_env.py --batched-only [--batch-sizes 1 16 64 256] [--networks case33bw 1-MV-semiurb--0-sw]
+    python -m benchmarks.bench_env [--steps 20000] [--pandapower-steps 300] [--repeats 3] [--filter-steps 5000]
+    python -m benchmarks.bench_env --batched-only [--batch-sizes 1 16 64 256] [--networks case33bw 1-MV-semiurb--0-sw]
                                     [--batched-steps 20000] [--voltage-models lindistflow ac] [--info-cost]
 
 Prints a markdown table. The best of ``--repeats`` timings is reported (least disturbed by
@@ -128,14 +128,14 @@ def info_seconds_per_step(env, repeats: int = 200) -> float:
     :class:`evsafe.envs.batched.StepInfo` per sub-env (:func:`evsafe.envs.batched.step_infos`),
     as ``step_wait`` makes them, on one real step's values. Using an entry other than ``cost``
     later adds that sub-env's other entries (about 6.4 us, measured best of 50 steps at K = 64; not timed here)."""
-    from evsafe.envs.batched import _ARRAY_INFO_KEYS, _LAZY_SCALAR_KEYS, step_infos
+    from evsafe.envs.batched import ARRAY_INFO_KEYS, LAZY_SCALAR_KEYS, step_infos
 
     env.seed(0)
     env.reset()
     _, _, _, infos = env.step(np.zeros((env.num_envs, env.action_space.shape[0])))
     cost = np.array([info["cost"] for info in infos])
-    scalars = [np.array([info[key] for info in infos]) for key in _LAZY_SCALAR_KEYS]
-    arrays = [np.array([info[key] for info in infos]) for key in _ARRAY_INFO_KEYS]
+    scalars = [np.array([info[key] for info in infos]) for key in LAZY_SCALAR_KEYS]
+    arrays = [np.array([info[key] for info in infos]) for key in ARRAY_INFO_KEYS]
 
     def build():
         return step_infos(cost, scalars, arrays)
