@@ -1,7 +1,12 @@
 """evsafe: safe reinforcement learning for EV charging stations on distribution grids.
 
-Importing :mod:`evsafe` registers the gymnasium environment ``evsafe/EVChargingGrid-v0``
-(lazily: the env module is imported only when the env is made).
+Importing :mod:`evsafe` registers two gymnasium environments (lazily: their modules are imported
+only when an env is made):
+
+* ``evsafe/EVChargingGrid-v0`` (:data:`ENV_ID`): the paper's formulation
+  (:class:`evsafe.envs.EVChargingGridEnv` with its default configuration);
+* ``evsafe/EVChargingGrid-Train-v0`` (:data:`TRAIN_ENV_ID`): the formulation ``evsafe train``
+  trains SAC on (:func:`evsafe.training.formulation.make_training_formulation`).
 """
 
 from __future__ import annotations
@@ -11,9 +16,12 @@ import gymnasium as gym
 __version__ = "0.1.0"
 
 ENV_ID = "evsafe/EVChargingGrid-v0"
+TRAIN_ENV_ID = "evsafe/EVChargingGrid-Train-v0"
 
 if ENV_ID not in gym.registry:
     gym.register(id=ENV_ID, entry_point="evsafe.envs.ev_charging_grid:EVChargingGridEnv")
+if TRAIN_ENV_ID not in gym.registry:
+    gym.register(id=TRAIN_ENV_ID, entry_point="evsafe.training.formulation:make_training_formulation")
 
 
 def __getattr__(name: str):
@@ -26,4 +34,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'evsafe' has no attribute {name!r}")
 
 
-__all__ = ["ENV_ID", "__version__", "evaluate"]
+__all__ = ["ENV_ID", "TRAIN_ENV_ID", "__version__", "evaluate"]
