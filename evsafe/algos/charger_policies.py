@@ -19,9 +19,7 @@ is shared by every charger instead, and each charger-step trains the same weight
   critic sees which action went to which charger.
 
 The per-charger networks run on ``B x n_chargers`` rows, so they are kept narrow (``hidden``,
-``train.features_hidden``, default 32): the first 300 training steps of SAC (4 envs,
-stressed_spot, 160 chargers, batch 256) took 86 s with 256-unit per-charger layers and 7 s
-with 32, on the shared 2-core machine (a smoke run, 2026-12-15).
+``train.features_hidden``, default 32; docs/algos.md has the timing behind that default).
 
 :class:`SharedChargerSACPolicy` (SAC) and :class:`SharedChargerSACLagrangianPolicy` (SACL, whose
 cost critic is a :class:`PooledChargerCritic` too) are selected by ``train.features:

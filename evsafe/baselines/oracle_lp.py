@@ -167,7 +167,7 @@ class OracleError(RuntimeError):
 #: step 0, the one step an MPC applies; later steps keep the relaxation (they may plan to burn a
 #: forecast PV surplus at a negative price, a slightly optimistic future), which avoids the
 #: whack-a-mole of binaries over many interchangeable EVs on long negative-price spells of a
-#: forecast (measured: 10+ rounds and MILPs of up to 30 s on a default day).
+#: forecast (docs/baselines.md has the measured cost of the alternative).
 EXCLUSIVITY_RULES: tuple[str, ...] = ("all", "first_step")
 
 
@@ -636,13 +636,11 @@ def _solve_highs(scenario: Scenario, pb: OracleProblem, exclusive: np.ndarray | 
 
 #: Default extra LP limit margin of the AC iteration, p.u. (the LP always keeps
 #: ``OracleProblem.limit_margin_pu`` = 1e-7). The iteration checks the schedule's AC replay
-#: itself, so the oracle needs no margin: at 0 every one of the 15 default test days ends with no
-#: unplanned AC violation after 2 LP solves (docs/baselines.md); each 1e-5 p.u. of margin costs
-#: about 0.03 AUD per day there. The MPC, which plans on forecasts, sets its own.
+#: itself, so the oracle needs no margin (docs/baselines.md has what a margin costs). The MPC,
+#: which plans on forecasts, sets its own.
 AC_MARGIN_PU = 0.0
-#: Default most LP solves of the AC iteration (the first one is the LinDistFlow plan). Most days
-#: need 2-6; a stressed-preset day whose degenerate LP moved its load across six equally cheap
-#: evening steps, one stale offset after the other, needed 8.
+#: Default most LP solves of the AC iteration (the first one is the LinDistFlow plan); the
+#: solves days have needed are in docs/baselines.md.
 AC_MAX_ITERATIONS = 12
 #: The refining AC iteration counts a safe iterate as cheaper only below the best by this much, AUD.
 REFINE_TOL_AUD = 1e-3

@@ -21,7 +21,7 @@ class BatteryConfig:
       window, the usual operating band kept by smart-charging studies to limit battery
       ageing; it caps one session's deliverable energy at 48 kWh. The fitting script
       ``python -m evsafe.data.fit acn`` prints the share of ACN demands above that cap
-      (measured: 2.7 % of the 1,668 Jan-Feb 2020 Caltech sessions).
+      (docs/data.md).
     * ``eta_ch = eta_dis = 0.95``: one-way AC charger + on-board charger efficiency
       of the order reported for 11-22 kW AC charging; an assumption.
 

@@ -262,6 +262,6 @@ def pv_kw(day_index: int, dt_h: float, pv_kwp: np.ndarray) -> np.ndarray:
 #: applied to the case33bw nominal loads (P and Q), used by every scenario preset
 #: (evsafe.data.presets): the highest level, in steps of 0.01, at which the network with every
 #: charger idle has at most 0.5 AC-violating bus-steps per train day of
-#: ``ScenarioSet.default(seed=0)`` (measured 0.00 at 0.59 and 1.50 at 0.60 on the paper layout,
-#: experiments/calibrate_presets.py). Numbers, alternatives and history in docs/calibration.md.
+#: ``ScenarioSet.default(seed=0)`` (experiments/calibrate_presets.py). Numbers, alternatives and
+#: history in docs/calibration.md.
 DEFAULT_PEAK_LOAD_MULTIPLIER = 0.59

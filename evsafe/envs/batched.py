@@ -82,8 +82,8 @@ class StepInfo(dict):
     ``OrderedDict`` or ``defaultdict`` side, C extensions that iterate the raw dict (orjson,
     msgpack) see the two stored entries until something has made the dict add the rest; call
     ``info.copy()`` first there. Until then an info also keeps its step's batch arrays alive
-    (all K rows). Built eagerly, the 64 dicts of a K = 64 step cost about 150 us, most of the
-    batched step on the paper layout (measured, ``benchmarks/bench_env.py --info-cost``). A
+    (all K rows). Built eagerly, the K dicts of a step would be most of a batched step's time
+    (``python -m benchmarks.bench_env --info-cost`` measures it). A
     ``StepInfo`` made directly (``StepInfo(...)``) is a plain dict with nothing to add.
     """
 
@@ -332,7 +332,7 @@ class BatchedEVChargingGrid(VecEnv):
 
     def load_days(self, split: str = "train") -> int:
         """Build the tables of every day of ``split`` now (otherwise each day's are built the first
-        time a sub-env meets it: about 7 ms per day with 160 chargers, measured). Returns the
+        time a sub-env meets it). Returns the
         number of days loaded; transitions are the same either way."""
         n_days = len(self.scenarios.days(split))
         for day in range(n_days):

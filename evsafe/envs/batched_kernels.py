@@ -15,13 +15,11 @@ stations or buses is :func:`pairwise_sum`, numpy's own summation order for ``nda
 interleaved accumulators, halving above 128 terms); numba compiles without ``fastmath``, so
 nothing is re-associated or fused. The products that go through BLAS
 (stations <- chargers, buses <- stations, LinDistFlow's ``M [p; q]``) stay numpy matrix products,
-as in the numpy-only batched env these kernels replaced. Measured: over 200 steps of 5 sub-envs
-in five configurations (training and paper formulations with clipped actions, ``deadline`` with
-``fleet`` granularity, 20 stations on ``1-MV-semiurb--0-sw``, exact AC), every observation,
-reward and ``info`` value equals the numpy-only implementation's to the last bit. Against a single
-env (``tests/test_batched_env.py``) the per-charger quantities are bit-identical and the station
-sums and voltages agree to rounding (the test allows 1e-12; their BLAS products have other shapes);
-``tests/test_training_vec_env.py`` checks that training through either gives the same models.
+as in the numpy-only batched env these kernels replaced. Against a single env
+(``tests/test_batched_env.py``) the per-charger quantities are bit-identical and the station sums
+and voltages agree to rounding (the test allows 1e-12; their BLAS products have other shapes);
+``tests/test_training_vec_env.py`` checks that training through either gives the same models
+(docs/networks.md has the measurements).
 
 **Only the chargers that can change anything are computed.** Per day and step the stacks hold
 the chargers with an EV (``connected_n`` / ``connected_idx``) and those with an EV now or one
@@ -31,14 +29,11 @@ and every computed observation entry is ``+0.0`` in numpy too, so the kernels ze
 (or keep the static row's ``+0.0``) and loop over the listed chargers only (:func:`charger_step`
 states when: the deadline mappings with no action entry outside ``[-1, 1]``; the power mode
 and clipped actions run every charger). ``tests/test_batched_env.py`` checks this against the
-same kernels run over every charger, bit for bit; on the stressed preset about 78 % of the
-charger-steps have no EV (measured on its train days at one state of a K = 64 run: 21.9 %
-connected).
+same kernels run over every charger, bit for bit.
 
 Compiled on first use and cached on disk (``cache=True``; numba's ``__pycache__`` next to this
 file, or its user-wide cache where that is not writable): the first process to step a batched
-env compiles for about 11 s (measured on the 2-core machine, ``NUMBA_CACHE_DIR`` empty), later
-ones load the cache in about 0.35 s.
+env compiles the kernels, later ones load the cache (docs/benchmarks.md has the times).
 """
 
 from __future__ import annotations
@@ -391,7 +386,7 @@ def gather_step(slot, t, buy, sell, trade, pv, departing, buy_out, sell_out, tra
     for k in range(slot.shape[0]):
         d, s = slot[k], t[k]
         buy_out[k], sell_out[k], trade_out[k] = buy[d, s], sell[d, s], trade[d, s]
-        for j in range(pv_out.shape[1]):  # plain loops: faster than numba's slice assignment (measured)
+        for j in range(pv_out.shape[1]):  # plain loops rather than numba's slice assignment (speed)
             pv_out[k, j] = pv[d, s, j]
         for j in range(departing_out.shape[1]):
             departing_out[k, j] = departing[d, s, j]
@@ -446,7 +441,7 @@ def observations(rows, slot, t, e, v, static_obs, e_target, inv_capacity, steps_
         out, e_r, v_r = obs_out[k], e[k], v[k]
         target_r, inv_cap_r = e_target[d, s], inv_capacity[d, s]
         static_r = static_obs[d, s]
-        for j in range(n_obs):  # a plain loop: faster than numba's slice assignment here (measured)
+        for j in range(n_obs):  # a plain loop rather than numba's slice assignment (speed)
             out[j] = static_r[j]
         chargers, n_connected = connected_idx[d, s], connected_n[d, s]
         if extended:

@@ -113,11 +113,8 @@ class EVChargingGridConfig:
         sigma: unmet-demand penalty coefficient of eq. (12), AUD/kWh. Default 3.0 AUD/kWh (the
             paper gives no value), about 9x the default TOU peak rate (0.3403 AUD/kWh,
             :class:`evsafe.data.tariffs.TOUTariff`): delivering the demand is always cheaper
-            than the penalty at retail prices (so the optimum delivers everything at any sigma
-            above about 0.4), and at 3.0 rather than 1.0 a kWh delivered is worth about 2.7 AUD
-            more than a kWh short, which the RL agents measurably need to learn from the sparse
-            departure penalty within 100 days (docs/tuning.md: SAC with n-step returns left
-            1,323 kWh unmet at sigma 1.0 and 718 at 3.0 after 40 days).
+            than the penalty at retail prices, and large enough for the learners to learn from
+            the sparse departure penalty (docs/tuning.md, "Why sigma is 3.0 AUD per kWh").
         kappa_batt: battery price ``kappa^batt`` of eq. (13), AUD per battery. Default 12,000
             AUD, an assumption: a 60 kWh pack (the default EV battery,
             :class:`evsafe.data.battery.BatteryConfig`) at about 200 AUD/kWh (BloombergNEF's

@@ -162,8 +162,8 @@ class DataConfig:
         sessions, prices, solar: explicit files (override ``dir``).
         preset: scenario preset (:mod:`evsafe.data.presets`): station layout and base-load
             level (and buy tariff); ``"stressed_spot"`` (default: the stressed layout under a spot
-            pass-through tariff, where safety binds and respecting the limits costs the
-            perfect-foresight plan 13.2 %), ``"stressed"`` (the same layout under the TOU
+            pass-through tariff, where respecting the voltage limits costs the perfect-foresight
+            plan a share of its cost, docs/calibration.md), ``"stressed"`` (the same layout under the TOU
             tariff, where the limits bind but cost the plan almost nothing) or ``"paper"`` (the
             paper's layout).
             ``env.stations``, when given, replaces the preset's layout.
