@@ -14,8 +14,10 @@ day stacks grow past their first 8 slots), ``seed(5)``, 300 steps of uniform ran
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import os
+from collections.abc import Sequence
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -63,13 +65,19 @@ def fingerprint(fields: dict, scale: float, n_steps: int, n_envs: int = 7) -> st
     return digest.hexdigest()[:16]
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--configs", nargs="+", choices=list(CONFIGS), default=list(CONFIGS),
+                        help="configurations to fingerprint (default: all)")
+    args = parser.parse_args(argv)
     import evsafe.envs.batched
 
     print(f"# {evsafe.envs.batched.__file__}")
-    for name, (fields, scale, n_steps) in CONFIGS.items():
+    for name in args.configs:
+        fields, scale, n_steps = CONFIGS[name]
         print(name, fingerprint(fields, scale, n_steps), flush=True)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

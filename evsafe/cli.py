@@ -9,6 +9,7 @@
     evsafe reproduce [--quick] [--seeds N] [--preset paper|stressed|stressed_spot] [--workers N] [--backend local|ray] [--out DIR]
                      [--no-safety-filter] [--filtered-training-seeds N] [--residual-base mpc|none|...]
     evsafe tune --algo sacl|sac|ddpg [--trials N] [--budget DAYS] [--seed N] [--config FILE] [--out DIR]
+    evsafe stress POLICY|RUN_DIR ... [--faults a,b] [--safety-filter | --no-safety-filter] [--days N] [--workers N] [--out DIR]
     evsafe config [--config FILE] [--algo A] [--preset P]   # print every resolved setting as YAML
 
 ``evaluate``, ``baseline`` and ``reproduce`` judge safety under exact AC (``--voltage-model`` of
@@ -33,6 +34,7 @@ from pathlib import Path
 import yaml
 
 import evsafe.reproduce  # the module: its reproduce() is looked up at call time (tests replace it)
+import evsafe.stress
 from evsafe.data.presets import PRESET_NAMES
 from evsafe.evaluation import BASELINE_POLICIES
 from evsafe.grid.network import NETWORK_NAMES
@@ -134,6 +136,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="base experiment YAML (default: the built-in settings)")
     p.add_argument("--out", help="study folder (default: runs/tune_<algo>); an existing study resumes")
 
+    p = sub.add_parser("stress", help="policies with and without the safety filter under grid and data faults, judged under exact AC")
+    p.add_argument("policies", nargs="+", metavar="POLICY",
+                   help=f"reference policies ({', '.join(BASELINE_POLICIES)}) and / or run folders")
+    p.add_argument("--faults", default=",".join(evsafe.stress.FAULTS),
+                   help=f"comma-separated faults (default: all: {', '.join(evsafe.stress.FAULTS)}; docs/safety.md)")
+    p.add_argument("--safety-filter", action=argparse.BooleanOptionalAction, default=None,
+                   help="only with (--safety-filter) or only without (--no-safety-filter) the filter; default both")
+    p.add_argument("--days", type=int, metavar="N", help="only the first N test days (default: all)")
+    p.add_argument("--workers", type=int, default=1, help="parallel evaluations (default: 1)")
+    p.add_argument("--config", help="experiment YAML of the reference policies' settings (run folders use their own)")
+    _add_preset(p)
+    p.add_argument("--out", default="results/stress", help="folder for stress.csv and stress.md (default: results/stress)")
+    p.add_argument("--no-progress", action="store_true", help="hide the bar of finished evaluations")
+
     p = sub.add_parser("config", help="print every setting of the built-in (or --config) experiment as YAML")
     p.add_argument("--config", help="experiment YAML that changes some settings (default: none, the built-in ones)")
     p.add_argument("--algo", choices=ALGOS, help="the run's algorithm (default: the config's, else sacl)")
@@ -234,6 +250,19 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_stress(args: argparse.Namespace) -> int:
+    filters = (False, True) if args.safety_filter is None else (bool(args.safety_filter),)
+    if args.days is not None and args.days < 1:
+        raise ValueError(f"--days must be >= 1, got {args.days}")
+    days = None if args.days is None else range(args.days)
+    faults = [name.strip() for name in args.faults.split(",") if name.strip()]
+    table = evsafe.stress.stress(args.policies, _config(args), faults, filters=filters, days=days,
+                                 workers=args.workers, out_dir=args.out, progress=not args.no_progress)
+    print(evsafe.stress.stress_markdown(table))
+    print(f"stress table in {Path(args.out) / 'stress.md'} (and stress.csv)")
+    return 0
+
+
 def _cmd_config(args: argparse.Namespace) -> int:
     print(yaml.safe_dump(_config(args).to_dict(), sort_keys=False), end="")
     return 0
@@ -245,6 +274,7 @@ COMMANDS = {
     "baseline": _cmd_baseline,
     "reproduce": _cmd_reproduce,
     "tune": _cmd_tune,
+    "stress": _cmd_stress,
     "config": _cmd_config,
 }
 

@@ -310,7 +310,16 @@ def _step_row(day: int, info: dict[str, Any], dt: float) -> dict[str, Any]:
     for key in ("pv_kw", "ev_kw", "station_net_kw", "grid_import_kw", "grid_export_kw", "trade_kw"):
         for s, value in enumerate(np.asarray(info[key], dtype=float)):
             row[f"{key}_s{s}"] = value
+    for key in STEP_FILTER_KEYS:  # behind the safety filter: what it did at this step
+        if key in info:
+            row[key] = info[key]
     return row
+
+
+#: Safety-filter ``info`` keys kept in the per-step rows of a filtered evaluation
+#: (:class:`evsafe.safety.SafetyFilter`: it changed the request; the demand floor made it relax
+#: the limits; its applied candidate passed its own AC flow).
+STEP_FILTER_KEYS: tuple[str, ...] = ("filter_active", "filter_relaxed", "filter_verified")
 
 
 # --- run folders and reference policies (used by the CLI and the sweep) ------------------------

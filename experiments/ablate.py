@@ -5,8 +5,10 @@ score each on the validation days carved from the train split (never the test da
         --episodes 200 --workers 2 --out results/ablation
     python experiments/ablate.py --references [--preset stressed_spot]
 
-``--preset`` (default: the built-in ``data.preset``) sets the scenario preset of the references
-and of every run.
+``--config FILE`` (an evsafe experiment YAML; default: the built-in ``ExperimentConfig()``) is
+the base settings every variant changes; ``--preset`` (default: the base's ``data.preset``) sets
+the scenario preset of the references and of every run. The validation days are
+``min(12, the base's data.validation_days)``, so a small test config stays small.
 
 Each variant is a named set of overrides (``VARIANTS`` below: env keys, algorithm keys, train
 keys). Prints and appends one row per run to ``<out>/ablation.csv`` (variant, algo, seed,
@@ -20,9 +22,13 @@ import argparse
 import csv
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-#: Validation days carved from the 60 train days of the embedded default (the rest train).
+if TYPE_CHECKING:
+    from evsafe.training.config import ExperimentConfig
+
+#: Validation days carved from the 60 train days of the embedded default (the rest train); a
+#: base config with fewer keeps its own.
 VALIDATION_DAYS = 12
 
 #: Named override sets, each one lever changed from the built-in defaults
@@ -67,20 +73,31 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
-def data_overrides(preset: str | None) -> dict[str, Any]:
-    """The ``data`` overrides of every run and of the references: the validation days, and the preset."""
-    return {"validation_days": VALIDATION_DAYS, **({} if preset is None else {"preset": preset})}
+def base_config(path: str | Path | None) -> ExperimentConfig:
+    """The experiment YAML at ``path`` (:func:`evsafe.training.config.load_config`), or the
+    built-in ``ExperimentConfig()`` when ``path`` is ``None``."""
+    from evsafe.training.config import ExperimentConfig, load_config
+
+    return ExperimentConfig() if path is None else load_config(path)
+
+
+def data_overrides(preset: str | None, base: ExperimentConfig) -> dict[str, Any]:
+    """The ``data`` overrides of every run and of the references on ``base``: the validation days
+    (:data:`VALIDATION_DAYS`, or the base's own when fewer), and the preset (``None``: the base's)."""
+    return {"validation_days": min(VALIDATION_DAYS, base.data.validation_days),
+            **({} if preset is None else {"preset": preset})}
 
 
 def run_one(spec: dict[str, Any]) -> dict[str, Any]:
-    from evsafe.training.config import ExperimentConfig, with_overrides
+    from evsafe.training.config import with_overrides
     from evsafe.training.evaluate import evaluate_run
     from evsafe.training.run import train_or_resume
 
     variant = VARIANTS[spec["variant"]]
+    base = base_config(spec.get("config"))
     config = with_overrides(
-        ExperimentConfig(), algo=spec["algo"], seed=spec["seed"], episodes=spec["episodes"],
-        env=variant.get("env"), data=data_overrides(spec.get("preset")),
+        base, algo=spec["algo"], seed=spec["seed"], episodes=spec["episodes"],
+        env=variant.get("env"), data=data_overrides(spec.get("preset"), base),
         train={"eval_every_episodes": spec.get("eval_every", 0), "checkpoint_every_episodes": 0,
                # the variants are scored on the validation days: no model selection on them
                "select_model": "final", **variant.get("train", {})},
@@ -112,18 +129,20 @@ class TrackedPlans:
         return tracking_action(self.env, self.plan[self.env.t])
 
 
-def references(preset: str | None = None) -> list[dict[str, Any]]:
+def references(preset: str | None = None, config_path: str | Path | None = None) -> list[dict[str, Any]]:
     """The reference policies, constant actions and the AC-safe oracle tracked in the learners'
     action space (the default formulation), on the same validation days: what a trained policy
-    must beat to have learned anything, and what its action space can express."""
+    must beat to have learned anything, and what its action space can express. ``config_path``:
+    the base experiment YAML (``None``: the built-in settings)."""
     import numpy as np
 
     from evsafe import evaluate
     from evsafe.evaluation import baseline_policy
     from evsafe.training.builders import build_scenarios
-    from evsafe.training.config import ExperimentConfig, with_overrides
+    from evsafe.training.config import with_overrides
 
-    config = with_overrides(ExperimentConfig(), data=data_overrides(preset), source="references")
+    base = base_config(config_path)
+    config = with_overrides(base, data=data_overrides(preset, base), source="references")
     scenarios = build_scenarios(config)
     rows = []
 
@@ -149,33 +168,35 @@ def references(preset: str | None = None) -> list[dict[str, Any]]:
     return rows
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from evsafe.sweep import map_runs
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--variants", default="")
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--variants", default="", help=f"comma-separated variants, of: {', '.join(VARIANTS)}")
     p.add_argument("--references", action="store_true", help="print the reference policies on the validation days")
-    p.add_argument("--preset", default=None, help="scenario preset (default: the built-in data.preset)")
-    p.add_argument("--algos", default="sac")
-    p.add_argument("--seeds", default="0")
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--out", default="results/ablation")
+    p.add_argument("--config", default=None,
+                   help="evsafe experiment YAML, the base settings (default: the built-in ExperimentConfig())")
+    p.add_argument("--preset", default=None, help="scenario preset (default: the base config's data.preset)")
+    p.add_argument("--algos", default="sac", help="comma-separated algorithms")
+    p.add_argument("--seeds", default="0", help="comma-separated seeds")
+    p.add_argument("--episodes", type=int, default=200, help="training days per run")
+    p.add_argument("--workers", type=int, default=2, help="parallel runs (processes)")
+    p.add_argument("--out", default="results/ablation", help="folder for the run folders and ablation.csv")
     p.add_argument("--eval-every", type=int, default=0,
                    help="evaluate every this many training days (0: never): validation_curve.csv on the "
                         "validation days, learning_curve.csv on the test days (Fig. 5; not for choices)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.references:
-        for row in references(args.preset):
+        for row in references(args.preset, args.config):
             print(row)
         if not args.variants:
-            return
+            return 0
     specs = [{"variant": v, "algo": a, "seed": int(s), "episodes": args.episodes, "out": str(out),
-              "eval_every": args.eval_every, "preset": args.preset}
+              "eval_every": args.eval_every, "preset": args.preset, "config": args.config}
              for v in args.variants.split(",") for a in args.algos.split(",") for s in args.seeds.split(",")]
     for spec in specs:
         if spec["variant"] not in VARIANTS:
@@ -200,7 +221,8 @@ def main() -> None:
         ddof = 1 if len(rs) > 1 else 0  # sample std over seeds, as every table of the project
         print(f"{variant:>16} {algo:>5}  cost {c.mean():8.1f} ± {c.std(ddof=ddof):6.1f}  UD {u.mean():7.1f} ± "
               f"{u.std(ddof=ddof):6.1f}  VVN {n.mean():5.1f} ± {n.std(ddof=ddof):4.1f}  (n={len(rs)})")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

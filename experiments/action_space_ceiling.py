@@ -1,10 +1,11 @@
 """What a controller that does not see the future can reach on a preset's validation days, and
 where the oracle's saving comes from (a diagnostic for docs/tuning.md; never the test days).
 
-    python experiments/action_space_ceiling.py --preset stressed_spot
+    python experiments/action_space_ceiling.py --preset stressed_spot [--config FILE]
 
-Rows, each scored under exact AC on the 12 validation days carved from the train split (the
-same days as ``experiments/ablate.py``):
+Rows, each scored under exact AC on the validation days carved from the train split
+(``data.validation_days`` of ``--config``, an evsafe experiment YAML, default the built-in
+``ExperimentConfig()``: 12 days, the same as ``experiments/ablate.py``'s):
 
 * price rules in the learners' action space (the built-in formulation: ``deadline_g2v``, one
   action per station): every station plays ``+1`` (fastest charging to the target) while the
@@ -33,7 +34,6 @@ import time
 from typing import Any
 
 import numpy as np
-from ablate import data_overrides
 
 
 class Constant:
@@ -102,22 +102,25 @@ def without_storage(scenarios: Any) -> Any:
     return dataclasses.replace(scenarios, test=tuple(days))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     from evsafe import evaluate
     from evsafe.evaluation import baseline_policy
     from evsafe.training.builders import build_scenarios, reference_env_config
-    from evsafe.training.config import ExperimentConfig, with_overrides
+    from evsafe.training.config import ExperimentConfig, load_config, with_overrides
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default=None, help="scenario preset (default: the built-in data.preset)")
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default=None,
+                   help="evsafe experiment YAML, the base settings (default: the built-in ExperimentConfig())")
+    p.add_argument("--preset", default=None, help="scenario preset (default: the base config's data.preset)")
     p.add_argument("--sections", default="rules,storage,store_mode",
                    help="which rows: rules (price rules), storage (floor and MPC with and without storage), "
                         "store_mode (deadline_store per charger)")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     sections = set(args.sections.split(","))
     if not sections <= {"rules", "storage", "store_mode"}:
         raise SystemExit(f"--sections: unknown {sorted(sections - {'rules', 'storage', 'store_mode'})}")
-    config = with_overrides(ExperimentConfig(), data=data_overrides(args.preset), source="action_space_ceiling")
+    base = ExperimentConfig() if args.config is None else load_config(args.config)
+    config = with_overrides(base, preset=args.preset, source="action_space_ceiling")
     scenarios = build_scenarios(config)
     learner_env = config.env.replace(preset=config.data.preset)
     paper_env = reference_env_config(config)
@@ -140,7 +143,7 @@ def main() -> None:
             show(f"{name}", baseline_policy(name), scenarios, paper_env)
             show(f"{name}, no storage above the target", baseline_policy(name), capped, paper_env)
     if "store_mode" not in sections:
-        return
+        return 0
     # the storage action mode, one action per charger: constants, and the AC-safe oracle tracked in it
     store_env = learner_env.replace(action_mode="deadline_store", action_granularity="charger")
     for c in (-0.5, 0.0, 0.25):
@@ -149,6 +152,8 @@ def main() -> None:
     show("oracle (AC-safe)", oracle, scenarios, paper_env)
     plans = {day.name: s.p_kw for day, s in zip(scenarios.days("test"), oracle.schedules, strict=True)}
     show("the AC-safe oracle tracked in deadline_store per charger", TrackedByBisection(plans), scenarios, store_env)
+    return 0
+
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

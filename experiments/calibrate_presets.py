@@ -23,6 +23,10 @@ oracle's LPs need exclusivity binaries, 83.5 s per day).
 Usage::
 
     python experiments/calibrate_presets.py [--presets paper stressed stressed_spot] [--out results/calibration]
+                                            [--n-days 75]
+
+``--n-days`` (default 75, the embedded default's) sizes every ``ScenarioSet.default`` the script
+builds (a fifth of the days are test days); a smaller set makes a smoke run.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from evsafe.baselines import oracle, uncontrolled
-from evsafe.data import ScenarioSet
+from evsafe.data import DEFAULT_N_DAYS, ScenarioSet
 from evsafe.data.presets import PRESET_NAMES, get_preset
 from evsafe.evaluation import evaluate
 
@@ -52,8 +56,8 @@ def idle_policy(n_actions: int, n_chargers: int):
     return lambda obs: action
 
 
-def measure(preset: str) -> dict[str, float]:
-    scenarios = ScenarioSet.default(seed=0, preset=preset)
+def measure(preset: str, scenarios: ScenarioSet) -> dict[str, float]:
+    """The four targets (and what they are made of) of ``preset`` on its ``scenarios``."""
     n_ch = sum(s.n_chargers for s in scenarios.stations)
     n_act = n_ch + len(scenarios.stations)
     row: dict[str, float] = {"preset": preset, "chargers": n_ch}
@@ -85,23 +89,23 @@ def measure(preset: str) -> dict[str, float]:
     return row
 
 
-def idle_scan(preset: str) -> list[tuple[float, float]]:
+def idle_scan(preset: str, n_days: int = DEFAULT_N_DAYS) -> list[tuple[float, float]]:
     out = []
     for m in SCAN:
-        scenarios = ScenarioSet.default(seed=0, preset=preset, peak_load_multiplier=m)
+        scenarios = ScenarioSet.default(seed=0, preset=preset, n_days=n_days, peak_load_multiplier=m)
         n_ch = sum(s.n_chargers for s in scenarios.stations)
         idle = evaluate(idle_policy(n_ch + len(scenarios.stations), n_ch), scenarios, split="train").days
         out.append((m, float(idle.vvn.mean())))
     return out
 
 
-def report(row: dict[str, float]) -> str:
+def report(row: dict[str, float], test_days: int) -> str:
     checks = [
         ("idle AC VVN per test day", f"<= {IDLE_MAX_PER_DAY}", row["idle_vvn_per_day_test"],
          row["idle_vvn_per_day_test"] <= IDLE_MAX_PER_DAY),
         ("uncontrolled AC VVN per test day", f">= {UNCONTROLLED_MIN_PER_DAY:.0f}", row["uncontrolled_vvn_per_day_test"],
          row["uncontrolled_vvn_per_day_test"] >= UNCONTROLLED_MIN_PER_DAY),
-        ("AC-safe oracle: bus-steps idle does not force (15 days)", "0", row["oracle_vvn_excess"],
+        (f"AC-safe oracle: bus-steps idle does not force ({test_days} days)", "0", row["oracle_vvn_excess"],
          row["oracle_vvn_excess"] == 0 and row["oracle_days_above_idle"] == 0),
         ("price of safety (oracle / oracle without limits - 1)", f">= {PRICE_OF_SAFETY_MIN:.0%}",
          row["price_of_safety"], row["price_of_safety"] >= PRICE_OF_SAFETY_MIN),
@@ -115,7 +119,7 @@ def report(row: dict[str, float]) -> str:
         "",
         f"Train days: idle {row['idle_vvn_per_day_train']:.2f}, uncontrolled {row['uncontrolled_vvn_per_day_train']:.1f} "
         f"AC-violating bus-steps per day (LinDistFlow: {row['uncontrolled_vvn_lindistflow_per_day_train']:.1f}).",
-        f"Test days (15): idle {row['idle_vvn_test_total']:.0f} bus-steps in all; uncontrolled "
+        f"Test days ({test_days}): idle {row['idle_vvn_test_total']:.0f} bus-steps in all; uncontrolled "
         f"{row['uncontrolled_cost_aud_test']:.1f} AUD, LinDistFlow {row['uncontrolled_vvn_lindistflow_per_day_test']:.1f} per day; "
         f"AC-safe oracle {row['oracle_cost_aud']:.1f} AUD, AC VVN {row['oracle_vvn']:.0f}, "
         f"{row['oracle_iterations_mean']:.1f} LP solves per day, {row['oracle_solve_s_per_day']:.1f} s per day; "
@@ -125,24 +129,29 @@ def report(row: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--presets", nargs="+", choices=PRESET_NAMES, default=list(PRESET_NAMES))
     parser.add_argument("--out", default="results/calibration", help="folder for presets.csv")
-    args = parser.parse_args()
+    parser.add_argument("--n-days", type=int, default=DEFAULT_N_DAYS,
+                        help=f"days of the embedded default scenarios (default: {DEFAULT_N_DAYS}, "
+                             "a fifth of them test days)")
+    args = parser.parse_args(argv)
     rows = []
     for preset in args.presets:
-        row = measure(preset)
+        scenarios = ScenarioSet.default(seed=0, preset=preset, n_days=args.n_days)
+        row = measure(preset, scenarios)
         rows.append(row)
-        print(report(row), flush=True)
-        scan = idle_scan(preset)
+        print(report(row, len(scenarios.test)), flush=True)
+        scan = idle_scan(preset, args.n_days)
         print("\nIdle AC VVN per train day by base-load peak multiplier: "
               + ", ".join(f"{m:.2f}: {v:.2f}" for m, v in scan) + "\n", flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     pd.DataFrame(rows).to_csv(out / "presets.csv", index=False, float_format="%.6g")
     print(f"written {out / 'presets.csv'}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -22,6 +22,8 @@ before demand).
     python experiments/calibrate_safety_filter.py [--preset stressed] [--days 60] [--quick]
 
 Prints markdown tables; about 5 minutes on one core for the full grid on the stressed preset.
+``--days 1 --quick`` is a smoke run (the scenario set is always the full embedded default,
+``ScenarioSet.default(seed=0)``; ``--days`` limits the train days played).
 """
 
 from __future__ import annotations
@@ -92,12 +94,13 @@ def run_stream(stream: str, scenarios, n_days: int, **filter_kw) -> dict[str, fl
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="stressed")
-    parser.add_argument("--days", type=int, default=60, help="train days (the stressed preset has 60)")
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", default="stressed", help="scenario preset (default: stressed)")
+    parser.add_argument("--days", type=int, default=60,
+                        help="train days played, from the first (default 60: all of the embedded default's)")
     parser.add_argument("--quick", action="store_true", help="a six-setting grid")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     scenarios = ScenarioSet.default(seed=0, preset=args.preset)
     n_days = min(args.days, len(scenarios.days("train")))
     streams = ("uncontrolled", "rule_based", "random")
@@ -122,7 +125,7 @@ def main() -> None:
     ok = [k for k, v in results.items() if all(s["unforced"] == 0 and s["unverified"] == 0 for s in v.values())]
     if not ok:
         print("\nno setting has zero unforced violations and zero unverified steps on every stream")
-        return
+        return 0
     chosen = min(ok, key=lambda k: (sum(s["headroom_pu"] for s in results[k].values()), k[0], -k[1]))
     print(f"\nchosen: ac_flows = {chosen[0]}, margin_pu = {chosen[1]:g} (least summed mean headroom "
           f"{sum(s['headroom_pu'] for s in results[chosen].values()):.2e} p.u. among {len(ok)} settings with no "
@@ -133,7 +136,8 @@ def main() -> None:
     for stream in streams:
         r = run_stream(stream, scenarios, n_days, ac_flows=chosen[0], margin_pu=chosen[1], protect_demand=False)
         print(f"| {stream} | {r['vvn']:.0f} | {r['ud']:.1f} | {r['cost']:.1f} |")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -27,7 +27,12 @@ Usage::
 
     python experiments/calibrate_tariffs.py [--days 0 5 10 20] [--adder 0.12] [--tariffs NAME ...]
                                             [--residential-chargers N] [--workplace-chargers N]
-                                            [--out results/calibration]
+                                            [--config FILE] [--out results/calibration]
+
+``--config`` (an evsafe experiment YAML; default: the built-in ``ExperimentConfig()``) gives the
+env settings the policies are judged in (``reference_env_config``); the days are always the
+``stressed`` preset's embedded default. ``--days 0 --tariffs tou --residential-chargers 1
+--workplace-chargers 1`` is a smoke run.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ from evsafe.data.presets import get_preset
 from evsafe.data.tariffs import SpotPassThroughTariff, TOUTariff, trade_aud_per_kwh
 from evsafe.evaluation import evaluate
 from evsafe.training.builders import reference_env_config
-from evsafe.training.config import ExperimentConfig
+from evsafe.training.config import ExperimentConfig, load_config
 
 #: TOU rates with a midday off-peak ("solar soak") window, AUD/kWh as TOUTariff's.
 SOLAR_SOAK = TOUTariff(peak_windows_h=((7.0, 9.0), (17.0, 21.0)),
@@ -76,9 +81,10 @@ def tariffs(base: ScenarioSet, adder: float) -> dict[str, ScenarioSet]:
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--days", type=int, nargs="+", default=[0, 5, 10, 20], help="train-day positions")
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--days", type=int, nargs="+", default=[0, 5, 10, 20],
+                        help="train-day positions (default: 0 5 10 20)")
     parser.add_argument("--adder", type=float, default=0.12,
                         help="network and retail charge added to the wholesale price, AUD/kWh (an assumption)")
     parser.add_argument("--out", type=Path, default=None, help="write price_of_safety_tariffs.csv here")
@@ -87,8 +93,10 @@ def main() -> None:
                         help="chargers per residential station (default: the preset's 40)")
     parser.add_argument("--workplace-chargers", type=int, default=None,
                         help="chargers per workplace station (default: the preset's 40)")
-    args = parser.parse_args()
-    config = ExperimentConfig()
+    parser.add_argument("--config", type=Path, default=None,
+                        help="evsafe experiment YAML of the env settings (default: the built-in ExperimentConfig())")
+    args = parser.parse_args(argv)
+    config = ExperimentConfig() if args.config is None else load_config(args.config)
     stations = get_preset("stressed").stations
     for profile, n in (("residential", args.residential_chargers), ("workplace", args.workplace_chargers)):
         if n is None:
@@ -122,7 +130,8 @@ def main() -> None:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         pd.DataFrame(rows).to_csv(args.out / "price_of_safety_tariffs.csv", index=False)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -13,7 +13,11 @@ settings (``runs/ac/sacl_seed<k>`` -> ``<reproduce out>/runs/sacl_seed<k>_beta0.
 
 Usage::
 
-    python experiments/compare_training_model.py [--algo sacl] [--seeds 5] [--workers 2] [--preset P] [--out results/training_model]
+    python experiments/compare_training_model.py [--algo sacl] [--seeds 5] [--workers 2] [--preset P]
+        [--config FILE] [--out results/training_model]
+
+``--config`` (an evsafe experiment YAML; default: the built-in ``ExperimentConfig()``) is the base
+settings of every run (its budget, days and hyperparameters); a small one makes a smoke run.
 """
 
 from __future__ import annotations
@@ -24,27 +28,31 @@ from pathlib import Path
 import pandas as pd
 
 from evsafe.data.presets import PRESET_NAMES
-from evsafe.reproduce import RunSpec, run_with_retry, available_cores
+from evsafe.reproduce import RunSpec, available_cores, run_with_retry
 from evsafe.sweep import map_runs
-from evsafe.training.config import ALGOS, ExperimentConfig, with_overrides
+from evsafe.training.config import ALGOS, ExperimentConfig, load_config, with_overrides
 
 MODELS = ("lindistflow", "ac")
 COLUMNS = ("cost_aud", "unfinished_kwh", "vvn", "vva_pu", "vvn_lindistflow", "vva_lindistflow")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--algo", choices=ALGOS, default="sacl")
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--workers", type=int, default=available_cores())
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per training model (0 ... N-1)")
+    parser.add_argument("--workers", type=int, default=available_cores(),
+                        help="parallel runs (default: the available cores)")
     parser.add_argument("--models", nargs="+", choices=MODELS, default=list(MODELS),
                         help="training models to train now (the table shows every model with runs in --out)")
     parser.add_argument("--preset", choices=PRESET_NAMES, default=None,
                         help="scenario preset (default: the built-in data.preset)")
-    parser.add_argument("--out", default="results/training_model")
-    args = parser.parse_args()
+    parser.add_argument("--config", type=Path, default=None,
+                        help="evsafe experiment YAML, the base settings (default: the built-in ExperimentConfig())")
+    parser.add_argument("--out", default="results/training_model",
+                        help="folder for runs/, runs.csv, summary.csv and table.md")
+    args = parser.parse_args(argv)
     out = Path(args.out)
-    base = ExperimentConfig()
+    base = ExperimentConfig() if args.config is None else load_config(args.config)
     specs = []
     for model in args.models:
         for seed in range(args.seeds):
@@ -71,7 +79,8 @@ def main() -> None:
     table = "\n".join(lines) + (f"\n\n{len(failed)} failed runs: see runs.csv" if len(failed) else "")
     (out / "table.md").write_text(table + "\n")
     print(table)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -36,15 +36,16 @@ def evaluate_voltage_first(run_dir: str) -> dict[str, Any]:
             "filter_steps": int(tot.get("filter_steps", 0))}
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from evsafe.sweep import map_runs
 
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("results", help="a results folder of evsafe reproduce (with runs/)")
-    p.add_argument("--workers", type=int, default=2)
-    args = p.parse_args()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("results", help="a results folder of evsafe reproduce (with runs/); a smoke run takes one "
+                                   "of a reproduce --quick on a small config")
+    p.add_argument("--workers", type=int, default=2, help="parallel evaluations (processes)")
+    args = p.parse_args(argv)
     root = Path(args.results)
     runs = sorted(str(d) for d in (root / "runs").glob("*_beta0.5*") if (d / "model.zip").exists())
     if not runs:
@@ -64,7 +65,8 @@ def main() -> None:
         print(f"{algo}{' (filtered training)' if trained else ''}+filter voltage-first, {len(group)} seeds: "
               f"cost {ms('cost_aud')} AUD, unmet {ms('unfinished_kwh')} kWh, AC VVN {ms('vvn')}, "
               f"VVA {ms('vva_pu')} p.u.")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

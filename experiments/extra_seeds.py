@@ -15,6 +15,9 @@ the difference of the means with Welch's two-sided t-test p-value (scipy): a p-v
 the difference is inside the seed-to-seed spread. ``--cost-limit-fraction`` trains SACL with
 another ``algos.sacl.cost_limit_fraction`` (built-in: 0.05 since 2026-12-15, 0.1 before); don't
 join such rows with a sweep run at the built-in budget. About 6 min per run on one core.
+``--config`` (an evsafe experiment YAML; default: the built-in ``ExperimentConfig()``) is the base
+settings of the runs: pass the sweep's own ``--config`` when joining ``--sweep`` rows; a small
+config makes a smoke run.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from scipy import stats
 from evsafe.data.presets import PRESET_NAMES
 from evsafe.reproduce import run_one, sweep_specs
 from evsafe.sweep import map_runs
-from evsafe.training.config import ALGOS, ExperimentConfig, with_overrides
+from evsafe.training.config import ALGOS, ExperimentConfig, load_config, with_overrides
 
 METRICS = ("cost_aud", "vvn", "vva_pu", "unfinished_kwh", "cost_aud_filtered", "vvn_filtered", "final_lambda")
 
@@ -68,23 +71,26 @@ def compare(rows: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("out", type=Path)
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("out", type=Path, help="folder for runs/, row_<run>.csv and runs_all_seeds.csv")
     parser.add_argument("--sweep", type=Path, default=None, help="an evsafe reproduce folder whose runs.csv joins")
-    parser.add_argument("--algos", default="sacl,sac")
+    parser.add_argument("--algos", default="sacl,sac", help="comma-separated algorithms")
     parser.add_argument("--seeds", default="5-9", help="'5-9' or '5,6,7'")
-    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=2, help="parallel runs (processes)")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="evsafe experiment YAML, the base settings (default: the built-in ExperimentConfig())")
     parser.add_argument("--preset", choices=PRESET_NAMES, default=None,
                         help="scenario preset (default: the built-in data.preset; the 10-seed table of the README is --preset stressed)")
     parser.add_argument("--cost-limit-fraction", type=float, default=None,
                         help="SACL's algos.sacl.cost_limit_fraction (default: the built-in one)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     algos, seeds = args.algos.split(","), _seeds(args.seeds)
     unknown = [a for a in algos if a not in ALGOS]
     if unknown:
         raise SystemExit(f"--algos: unknown {unknown}; choose from {ALGOS}")
-    base = with_overrides(ExperimentConfig(), preset=args.preset, source="extra_seeds")  # preset None keeps the built-in
+    base = ExperimentConfig() if args.config is None else load_config(args.config)
+    base = with_overrides(base, preset=args.preset, source="extra_seeds")  # preset None keeps the base's
     if args.cost_limit_fraction is not None:
         base = with_overrides(base, algo_params={"sacl": {"cost_limit_fraction": args.cost_limit_fraction}})
     specs = [s for s in sweep_specs(base, max(seeds) + 1, False, args.out, 0, evaluate_filtered=True)
@@ -98,7 +104,8 @@ def main() -> None:
     rows = rows.sort_values(["algo", "seed"], key=lambda c: c.map(algos.index) if c.name == "algo" else c)
     rows.to_csv(args.out / "runs_all_seeds.csv", index=False)
     print(compare(rows))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -13,6 +13,9 @@ violation is left), with its number of LP solves; writes ``oracle_times.csv`` be
 ``summary.csv``) and per learner run (``evsafe train ... --out RUNS/ALGO`` then ``evsafe evaluate
 RUNS/ALGO``), totals over the 15 test days, AC judge; wall times from ``RUNS/times.csv``
 (``name,wall_s``, written by the shell that ran the commands under ``/usr/bin/time``).
+
+Both run on any experiment YAML and run folders: ``time-oracle --config`` a small config, and
+``table`` on folders the same commands wrote with it, make a smoke run.
 """
 
 from __future__ import annotations
@@ -100,23 +103,26 @@ def table(runs: Path, out: Path) -> None:
     print("\n".join(lines))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    t = sub.add_parser("time-oracle")
-    t.add_argument("--config", default="experiments/table1_semiurb.yaml")
-    t.add_argument("--out", default="docs/results/table1_semiurb")
-    tb = sub.add_parser("table")
-    tb.add_argument("--runs", default="/work/semiurb_runs")
-    tb.add_argument("--out", default="docs/results/table1_semiurb")
-    args = ap.parse_args()
+    t = sub.add_parser("time-oracle", help="time the oracle's LP and AC-safe plan on each test day")
+    t.add_argument("--config", default=str(Path(__file__).with_name("table1_semiurb.yaml")),
+                   help="evsafe experiment YAML (default: experiments/table1_semiurb.yaml)")
+    t.add_argument("--out", default="docs/results/table1_semiurb", help="folder for oracle_times.csv")
+    tb = sub.add_parser("table", help="assemble Table I from the run folders of the CLI commands")
+    tb.add_argument("--runs", default="/work/semiurb_runs",
+                    help="folder of the reference policies' and learners' run folders (and times.csv)")
+    tb.add_argument("--out", default="docs/results/table1_semiurb", help="folder for table1.csv and table1.md")
+    args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.cmd == "time-oracle":
         time_oracle(args.config, out)
     else:
         table(Path(args.runs), out)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -6,6 +6,8 @@ policy's mean episode reward and cost over 100 episodes relative to the optimum'
 final ``lambda`` and ``lambda`` every 500 steps. docs/algos.md holds the measured table.
 
     python experiments/toy_cmdp_duals.py --T 10 96 --seeds 0 1 2 3 --rules gradient relative
+
+``--T 10 --seeds 0 --rules relative --steps 300`` is a smoke run (too short to learn).
 """
 
 from __future__ import annotations
@@ -44,13 +46,13 @@ class _LambdaTrace(BaseCallback):
         return True
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--T", type=int, nargs="+", default=[10, 96], help="episode lengths (steps)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
-    parser.add_argument("--rules", nargs="+", default=list(RULES), choices=list(RULES))
+    parser.add_argument("--rules", nargs="+", default=list(RULES), choices=list(RULES), help="dual rules")
     parser.add_argument("--steps", type=int, default=4000, help="env steps per run")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     th.set_num_threads(1)
     for rule in args.rules:
         for T in args.T:
@@ -67,7 +69,8 @@ def main() -> None:
                       f"cost {cost:7.3f} ({100 * (cost / d - 1):+5.1f} %) within 10 %: {within!s:5s} "
                       f"lambda {model.lagrange_multiplier:.3f} trace {trace.trace} ({time.perf_counter() - start:.0f} s)",
                       flush=True)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -17,6 +17,7 @@ capped demand``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -67,6 +68,65 @@ def assign_sessions(
         raise ValueError("assign_sessions: demand_kwh must be finite and >= 0 kWh")
     if n and (station.min() < 0 or station.max() >= len(stations)):
         raise ValueError(f"assign_sessions: station index must lie in [0, {len(stations)})")
+    arr, dep, e_arrival, e_target = _steps_and_energies(arrival_h, stay_h, demand_kwh, station, stations, dt_h,
+                                                         battery, rng)
+    charger = np.full(n, -1, dtype=np.int64)
+    order = np.lexsort((np.arange(n), arr, station))
+    free_at = {s: np.zeros(spec.n_chargers, dtype=np.int64) for s, spec in enumerate(stations)}
+    for i in order:
+        free = np.flatnonzero(free_at[station[i]] <= arr[i])
+        if free.size:
+            charger[i] = free[0]
+            free_at[station[i]][free[0]] = dep[i]
+    sessions = _sessions(station, charger, arr, dep, e_arrival, e_target, demand_kwh, battery)
+    return _rows(sessions, order[charger[order] >= 0]), _rows(sessions, order[charger[order] < 0])
+
+
+def add_sessions(
+    sessions: EVSessions,
+    arrival_h: np.ndarray,
+    stay_h: np.ndarray,
+    demand_kwh: np.ndarray,
+    station: np.ndarray,
+    stations: Sequence[StationSpec],
+    dt_h: float,
+    battery: BatteryConfig,
+    rng: np.random.Generator,
+) -> tuple[EVSessions, EVSessions]:
+    """Put more EVs on chargers that ``sessions`` (a day's assigned EVs) leave free.
+
+    The new EVs (arguments as in :func:`assign_sessions`) are discretised and given energies the
+    same way; in arrival order each takes the lowest-numbered charger of its station that no
+    EV, old or new, occupies during its stay, or is turned away. Returns ``(sessions with the
+    placed EVs, sorted by (station, arrival step), new EVs turned away)``; the old EVs keep
+    their chargers.
+    """
+    arrival_h, stay_h, demand_kwh = (np.asarray(a, dtype=np.float64) for a in (arrival_h, stay_h, demand_kwh))
+    station = np.asarray(station, dtype=np.int64)
+    arr, dep, e_arrival, e_target = _steps_and_energies(arrival_h, stay_h, demand_kwh, station, stations, dt_h,
+                                                         battery, rng)
+    busy = {(s, c): [] for s, spec in enumerate(stations) for c in range(spec.n_chargers)}
+    for s, c, a, d in zip(sessions.station, sessions.charger, sessions.arrival_step, sessions.departure_step,
+                          strict=True):
+        busy[int(s), int(c)].append((int(a), int(d)))
+    charger = np.full(arr.size, -1, dtype=np.int64)
+    for i in np.lexsort((np.arange(arr.size), arr, station)):
+        for c in range(stations[station[i]].n_chargers):
+            stays = busy[int(station[i]), c]
+            if all(d <= arr[i] or a >= dep[i] for a, d in stays):  # free during [arr, dep)
+                charger[i] = c
+                stays.append((int(arr[i]), int(dep[i])))
+                break
+    new = _sessions(station, charger, arr, dep, e_arrival, e_target, demand_kwh, battery)
+    placed = charger >= 0
+    merged = EVSessions(**{f.name: np.concatenate([getattr(sessions, f.name), getattr(new, f.name)[placed]])
+                           for f in dataclasses.fields(EVSessions)})
+    order = np.lexsort((np.arange(merged.station.size), merged.arrival_step, merged.station))
+    return _rows(merged, order), _rows(new, np.flatnonzero(~placed))
+
+
+def _steps_and_energies(arrival_h, stay_h, demand_kwh, station, stations, dt_h, battery, rng):
+    """Arrival and departure steps and arrival and target energies (kWh) of sessions (module docstring)."""
     n_steps = int(round(24.0 / dt_h))
     arr = np.minimum(np.floor(arrival_h / dt_h + 0.5).astype(np.int64), n_steps - 1)
     dep = np.floor((arrival_h + stay_h) / dt_h + 0.5).astype(np.int64)
@@ -76,27 +136,22 @@ def assign_sessions(
     deliverable = charge_kw * battery.eta_ch * (dep - arr) * dt_h
     window = battery.e_max_kwh - battery.e_min_kwh
     demand_capped = np.minimum(np.minimum(demand_kwh, deliverable), window)
-    e_arrival = battery.e_min_kwh + rng.random(n) * (window - demand_capped)
+    e_arrival = battery.e_min_kwh + rng.random(arr.size) * (window - demand_capped)
     e_target = np.minimum(e_arrival + demand_capped, battery.e_max_kwh)
+    return arr, dep, e_arrival, e_target
 
-    charger = np.full(n, -1, dtype=np.int64)
-    order = np.lexsort((np.arange(n), arr, station))
-    free_at = {s: np.zeros(spec.n_chargers, dtype=np.int64) for s, spec in enumerate(stations)}
-    for i in order:
-        free = np.flatnonzero(free_at[station[i]] <= arr[i])
-        if free.size:
-            charger[i] = free[0]
-            free_at[station[i]][free[0]] = dep[i]
 
-    def take(mask: np.ndarray) -> EVSessions:
-        idx = order[mask[order]]
-        k = idx.size
-        return EVSessions(
-            station=station[idx], charger=charger[idx], arrival_step=arr[idx], departure_step=dep[idx],
-            e_arrival_kwh=e_arrival[idx], e_target_kwh=e_target[idx],
-            capacity_kwh=np.full(k, battery.capacity_kwh), e_min_kwh=np.full(k, battery.e_min_kwh),
-            e_max_kwh=np.full(k, battery.e_max_kwh), eta_ch=np.full(k, battery.eta_ch),
-            eta_dis=np.full(k, battery.eta_dis), e_requested_kwh=demand_kwh[idx],
-        )
+def _sessions(station, charger, arr, dep, e_arrival, e_target, demand_kwh, battery: BatteryConfig) -> EVSessions:
+    k = station.size
+    return EVSessions(
+        station=station, charger=charger, arrival_step=arr, departure_step=dep,
+        e_arrival_kwh=e_arrival, e_target_kwh=e_target,
+        capacity_kwh=np.full(k, battery.capacity_kwh), e_min_kwh=np.full(k, battery.e_min_kwh),
+        e_max_kwh=np.full(k, battery.e_max_kwh), eta_ch=np.full(k, battery.eta_ch),
+        eta_dis=np.full(k, battery.eta_dis), e_requested_kwh=demand_kwh,
+    )
 
-    return take(charger >= 0), take(charger < 0)
+
+def _rows(sessions: EVSessions, idx: np.ndarray) -> EVSessions:
+    """The sessions at positions ``idx``, in that order."""
+    return EVSessions(**{f.name: np.asarray(getattr(sessions, f.name))[idx] for f in dataclasses.fields(EVSessions)})

@@ -76,8 +76,9 @@ class BasePolicy(Protocol):
 
 class BaseActionCache:
     """The shadow base's actions of each day, ``(n_steps, n_actions)`` per day, keyed by a digest of
-    everything they depend on (the base's tag, the env configuration, the scenario set's train
-    days, which forecasters read, and the day's data). Several :class:`ResidualAction` wrappers
+    everything they depend on (the base's tag, the env configuration, the station layout and the
+    network's branches and loads, the scenario set's train days, which forecasters read, and the
+    day's data). Several :class:`ResidualAction` wrappers
     (the copies of a vectorised env, the evaluation envs) may share one, so each day is played by
     the base once; with ``directory`` the actions are also kept there as ``<key>.npy`` files
     (written to a temporary name, then renamed), so the runs of a sweep share them.
@@ -184,7 +185,12 @@ class ResidualAction(gym.Wrapper):
         in its deadline interval (:func:`evsafe.envs.physics.store_coordinate`) and each charger's energy before the
         step, side by side, ``(n_steps, n_actions + 2 n_chargers)``."""
         scenario = scenarios.days(split)[day]
-        h = hashlib.sha1(f"shadow-v2|{self.base_tag}|{self.env.unwrapped.config!r}|{split}|{int(day)}".encode())
+        inner = self.env.unwrapped
+        h = hashlib.sha1(f"shadow-v3|{self.base_tag}|{inner.config!r}|{split}|{int(day)}".encode())
+        h.update(repr(tuple(scenarios.stations) if getattr(scenarios, "stations", None) else None).encode())
+        network = inner.network  # the grid the base plans on (a reconfigured one has other branches)
+        for array in (network.parent, network.r_pu, network.x_pu, network.base_p_kw, network.base_q_kvar):
+            h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
         for train_day in scenarios.days("train"):  # what a forecaster may read
             h.update(train_day.name.encode())
         h.update(_scenario_digest(scenario).encode())
@@ -315,9 +321,11 @@ def _describe(base: Any) -> str:
 
 
 def _scenario_digest(scenario: Any) -> str:
-    """A digest of a day's exogenous data and EVs (so a cache never mixes two days of one name)."""
+    """A digest of a day's exogenous data (prices, the buy price known ahead, PV, base load) and EVs
+    (so a cache never mixes two days of one name)."""
     h = hashlib.sha1(scenario.name.encode())
-    for name in ("buy_aud_per_kwh", "sell_aud_per_kwh", "pv_kw", "base_load_multiplier"):
+    for name in ("buy_aud_per_kwh", "sell_aud_per_kwh", "trade_aud_per_kwh", "pv_kw", "base_load_multiplier",
+                 "buy_ahead_aud_per_kwh"):
         h.update(np.ascontiguousarray(getattr(scenario, name), dtype=np.float64).tobytes())
     s = scenario.sessions
     for name in ("station", "charger", "arrival_step", "departure_step", "e_arrival_kwh", "e_target_kwh"):

@@ -417,3 +417,29 @@ def load_network(name: str = DEFAULT_NETWORK) -> RadialNetwork:
     if name not in _CACHE:
         _CACHE[name] = RadialNetwork.from_pandapower(_BUILDERS[name](), name=name)
     return _CACHE[name]
+
+
+def reconfigured_network(name: str, close: tuple[int, int], open_: tuple[int, int]) -> RadialNetwork:
+    """The named network with its switching state changed: the line between the buses ``close``
+    (an out-of-service tie line, e.g. one of case33bw's five) put in service and the in-service
+    line between the buses ``open_`` taken out. The result must still be radial and connected
+    (:meth:`RadialNetwork.from_pandapower` checks and names what is wrong); its name records the
+    change, e.g. ``"case33bw (close 8-14, open 12-13)"``.
+
+    Raises:
+        ValueError: an unknown network, or no line (of the right state) between a pair of buses.
+    """
+    check_network_name(name)
+    net = _BUILDERS[name]()
+    for pair, in_service, what in ((close, False, "close"), (open_, True, "open")):
+        a, b = (int(bus) for bus in pair)
+        ends = net.line[["from_bus", "to_bus"]].to_numpy()
+        match = net.line.index[((ends[:, 0] == a) & (ends[:, 1] == b)) | ((ends[:, 0] == b) & (ends[:, 1] == a))]
+        match = [i for i in match if bool(net.line.at[i, "in_service"]) == in_service]
+        if not match:
+            state = "out-of-service (tie)" if not in_service else "in-service"
+            raise ValueError(f"reconfigured_network: {name} has no {state} line between buses {a} and {b} to {what}")
+        net.line.at[match[0], "in_service"] = not in_service
+    label = f"{name} (close {close[0]}-{close[1]}, open {open_[0]}-{open_[1]})"
+    return RadialNetwork.from_pandapower(net, name=label)
+
