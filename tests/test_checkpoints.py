@@ -13,10 +13,10 @@ from evsafe import atomic
 from evsafe.cli import main
 from evsafe.training.run import KEPT_CHECKPOINTS, latest_checkpoint
 
-#: Three one-day episodes with a checkpoint after each (small networks: about a second per day).
+#: Four one-day episodes with a checkpoint after each but the last (small networks: about a second per day).
 TINY = {
     "data": {"preset": "paper", "n_days": 5, "validation_days": 1},
-    "train": {"episodes": 3, "eval_every_episodes": 1, "eval_days": 1, "checkpoint_every_episodes": 1, "n_envs": 1},
+    "train": {"episodes": 4, "eval_every_episodes": 1, "eval_days": 1, "checkpoint_every_episodes": 1, "n_envs": 1},
     "algos": {"sac": {"learning_starts": 48, "batch_size": 32, "net_arch": [16], "buffer_size": 2000}},
 }
 
@@ -66,7 +66,8 @@ def test_checkpoints_keep_the_previous_pair_and_a_damaged_newest_falls_back(tmp_
     run = _interrupted_run(tmp_path, monkeypatch)
     kept = sorted(p.name for p in (run / "checkpoints").iterdir())
     assert kept == ["model_192_steps.zip", "model_288_steps.zip", "replay_buffer_192_steps.pkl",
-                    "replay_buffer_288_steps.pkl"], kept  # KEPT_CHECKPOINTS newest pairs
+                    "replay_buffer_288_steps.pkl", "resume_state_192_steps.pkl",
+                    "resume_state_288_steps.pkl"], kept  # KEPT_CHECKPOINTS newest checkpoints
     assert KEPT_CHECKPOINTS == 2
     model_zip, buffer = latest_checkpoint(run)
     assert model_zip.name == "model_288_steps.zip"
@@ -78,8 +79,8 @@ def test_checkpoints_keep_the_previous_pair_and_a_damaged_newest_falls_back(tmp_
     assert "checkpoint at 288 steps" in err and "is damaged" in err and "trying the previous one" in err
     assert "Traceback" not in err
     status = json.loads((run / "run.json").read_text())
-    assert status["finished"] is True and status["completed_timesteps"] == 288
-    assert list(pd.read_csv(run / "episodes.csv")["timesteps"]) == [96, 192, 288]  # day 3 re-run from 192
+    assert status["finished"] is True and status["completed_timesteps"] == 384
+    assert list(pd.read_csv(run / "episodes.csv")["timesteps"]) == [96, 192, 288, 384]  # days 3-4 re-run from 192
 
 
 def test_resume_with_no_usable_checkpoint_is_a_one_line_error(tmp_path, monkeypatch, capsys):

@@ -81,12 +81,13 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path, tiny_config, monkey
     status = json.loads((run / "run.json").read_text())
     assert status["finished"] is True and status["completed_timesteps"] == 192
     assert list(pd.read_csv(run / "episodes.csv")["timesteps"]) == [96, 192]
-    # the replay buffer saved at the end holds the transitions from before the crash too
+    # the checkpoint the run resumed from holds every transition of its first day and its resume state
     from evsafe.algos import SACLagrangian
 
-    model = SACLagrangian.load(run / "checkpoints" / "model_192_steps.zip", device="cpu")
-    model.load_replay_buffer(run / "checkpoints" / "replay_buffer_192_steps.pkl")
-    assert model.replay_buffer.size() == 192
+    model = SACLagrangian.load(run / "checkpoints" / "model_96_steps.zip", device="cpu")
+    model.load_replay_buffer(run / "checkpoints" / "replay_buffer_96_steps.pkl")
+    assert model.replay_buffer.size() == 96
+    assert (run / "checkpoints" / "resume_state_96_steps.pkl").exists()
 
 
 @pytest.mark.slow

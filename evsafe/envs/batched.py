@@ -35,7 +35,12 @@ from stable_baselines3.common.vec_env import VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from evsafe.envs import batched_kernels as kernels
-from evsafe.envs.ev_charging_grid import EVChargingGridConfig, EVChargingGridEnv, choose_day
+from evsafe.envs.ev_charging_grid import (
+    EVChargingGridConfig,
+    EVChargingGridEnv,
+    choose_day,
+    generator_from_state,
+)
 from evsafe.grid.voltage import make_voltage_model
 
 # per-(step, charger) schedule tables, read in place by the kernels
@@ -386,6 +391,24 @@ class BatchedEVChargingGrid(VecEnv):
                              self._er_start, self._v_start,
                              self._v_mid, self._v_half_inv, self._extended, self._ext_start, 1.0 / self.n_steps, out)
         return out
+
+    # --- exact resume at a day boundary ----------------------------------------------------------
+    def day_states(self) -> list[tuple[str, int, dict[str, Any]]]:
+        """Per sub-env ``(split, day index, state of its day-drawing generator)``: what, with the
+        observations, a checkpoint taken right after every sub-env started a day needs to put
+        the batch back (:meth:`restore_day_states`)."""
+        return [(str(self.split[k]), int(self.day_index[k]), self._np_random[k].bit_generator.state)
+                for k in range(self.num_envs)]
+
+    def restore_day_states(self, states: Sequence[tuple[str, int, dict[str, Any]]]) -> np.ndarray:
+        """Start each sub-env on the day of ``states`` (:meth:`day_states`) with its generator in the
+        saved state; returns the observations, ``(K, obs_dim)``."""
+        if len(states) != self.num_envs:
+            raise ValueError(f"restore_day_states: {len(states)} states for {self.num_envs} sub-envs")
+        for k, (split, day, rng_state) in enumerate(states):
+            self.reset_infos[k] = self._reset_one(k, None, {"split": split, "day": int(day)})
+            self._np_random[k] = generator_from_state(rng_state)
+        return self._observations(self._rows)
 
     # --- VecEnv API ----------------------------------------------------------------------------
     def reset(self) -> np.ndarray:

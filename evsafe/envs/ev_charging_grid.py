@@ -335,6 +335,14 @@ OBS_PV_BOUND = 10.0
 OBS_PRICE_BOUND_AUD_PER_KWH = 1000.0
 
 
+def generator_from_state(state: dict[str, Any]) -> np.random.Generator:
+    """A numpy ``Generator`` in the state ``state`` (``generator.bit_generator.state`` of one, any
+    bit generator numpy has): how a checkpoint puts an env's day draws back."""
+    bit_generator = getattr(np.random, state["bit_generator"])()
+    bit_generator.state = state
+    return np.random.Generator(bit_generator)
+
+
 def choose_day(scenarios: Any, options: dict[str, Any] | None, rng: np.random.Generator) -> tuple[str, int]:
     """The ``(split, day index)`` a reset starts: ``options`` ``{"split": "train" | "test", "day":
     i}``; without ``"day"`` a day of the split drawn with ``rng``. Shared by

@@ -7,7 +7,8 @@ A run folder holds::
     run.json                    status: algo, seed, target / completed timesteps, finished flag
     episodes.csv                one row per training episode: reward (AUD), cost, vvn, vva (p.u.), unmet_kwh
     tb/                         TensorBoard event files (SB3 keys plus rollout/ep_vvn_mean, ...)
-    checkpoints/                model_<steps>_steps.zip and replay_buffer_<steps>_steps.pkl
+    checkpoints/                model_<steps>_steps.zip, replay_buffer_<steps>_steps.pkl and
+                                resume_state_<steps>_steps.pkl at day boundaries (the two newest)
     learning_curve.csv          Table I metrics on the test days every train.eval_every_episodes days
     validation_curve.csv        the same on the validation days (data.validation_days > 0)
     model.zip                   the policy the run gives: the final one, or with train.select_model:
@@ -24,6 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import pickle
 import shutil
 import sys
 from collections.abc import Sequence
@@ -55,6 +57,7 @@ from evsafe.envs.residual import BaseActionCache
 from evsafe.envs.wrappers import EnergyCreditReward
 from evsafe.evaluation import evaluate
 from evsafe.safety import SafetyFilter
+from evsafe.training import resume_state
 from evsafe.training.builders import (  # noqa: F401 (re-exported)
     build_scenarios,
     env_config,
@@ -334,29 +337,36 @@ class LearningCurveCallback(BaseCallback):
 
 
 class CheckpointWithBuffer(BaseCallback):
-    """Saves model and replay buffer every ``every`` steps and updates ``run.json``.
+    """Saves a checkpoint (model, replay buffer, :mod:`~evsafe.training.resume_state`) at the
+    first day boundary of every env copy at least ``every`` steps after the previous one, and
+    updates ``run.json``.
 
-    The save happens at the end of a rollout, after SB3 has stored the rollout's transitions
-    (``on_step`` runs before the last transition is added), so a checkpoint's replay buffer
-    holds every step up to ``num_timesteps``; resuming loses no transition.
+    The copies step in lockstep through days of ``steps_per_day`` steps, so they all start a day
+    when ``num_timesteps`` is a multiple of ``n_envs x steps_per_day``. The save happens at the
+    start of the rollout after that boundary: SB3 has stored every transition up to
+    ``num_timesteps`` and done the gradient steps of the rollout that ended the days, and the
+    copies have just started their next days, so a resumed run continues exactly where the
+    checkpoint was taken.
     """
 
-    def __init__(self, run_dir: Path, every: int):
+    def __init__(self, run_dir: Path, every: int, steps_per_day: int):
         super().__init__()
         self.run_dir = Path(run_dir)
         self.every = every
+        self.steps_per_day = steps_per_day
         self._next = every
 
     def _on_training_start(self) -> None:
-        self._next = (self.num_timesteps // self.every + 1) * self.every
+        self._period = self.training_env.num_envs * self.steps_per_day
+        self._next = self.num_timesteps + self.every
 
     def _on_step(self) -> bool:
         return True
 
-    def _on_rollout_end(self) -> None:
-        if self.num_timesteps >= self._next:
+    def _on_rollout_start(self) -> None:
+        if self.num_timesteps >= self._next and self.num_timesteps % self._period == 0:
             save_checkpoint(self.model, self.run_dir)
-            self._next = (self.num_timesteps // self.every + 1) * self.every
+            self._next = self.num_timesteps + self.every
 
 
 #: Checkpoint pairs a run keeps: the newest and the one before it, the fallback if the newest is damaged.
@@ -364,21 +374,29 @@ KEPT_CHECKPOINTS = 2
 
 
 def save_checkpoint(model: BaseAlgorithm, run_dir: Path) -> Path:
-    """Save model and replay buffer as the run's newest checkpoint, each file atomically
-    (:mod:`evsafe.atomic`); once both are in place and ``run.json`` points at them, all but the
-    :data:`KEPT_CHECKPOINTS` newest pairs are deleted (a replay buffer is tens of MB)."""
+    """Save model, replay buffer and resume state (:func:`evsafe.training.resume_state.capture`)
+    as the run's newest checkpoint, each file atomically (:mod:`evsafe.atomic`), the resume state
+    last; once all three are in place and ``run.json`` points at them, all but the
+    :data:`KEPT_CHECKPOINTS` newest checkpoints are deleted (a replay buffer is tens of MB)."""
     ckpt = Path(run_dir) / "checkpoints"
     ckpt.mkdir(parents=True, exist_ok=True)
     atomic.remove_stale(ckpt)
     steps = model.num_timesteps
     path = ckpt / f"model_{steps}_steps.zip"
+    state = resume_state.capture(model)  # before anything is written: saving draws no random number
     atomic.write_with(path, model.save)
     atomic.write_with(ckpt / f"replay_buffer_{steps}_steps.pkl", model.save_replay_buffer)
+    atomic.write_with(_state_path(path), lambda tmp: tmp.write_bytes(pickle.dumps(state)))
     _update_status(run_dir, completed_timesteps=steps, last_checkpoint=path.name)
     for _, old_model, old_buffer in _checkpoint_pairs(run_dir)[KEPT_CHECKPOINTS:]:
-        old_model.unlink()
-        old_buffer.unlink()
+        for old in (old_model, old_buffer, _state_path(old_model)):
+            old.unlink(missing_ok=True)
     return path
+
+
+def _state_path(model_zip: Path) -> Path:
+    """The resume-state file of the checkpoint whose model is ``model_zip``."""
+    return model_zip.with_name(model_zip.name.replace("model_", "resume_state_").replace(".zip", ".pkl"))
 
 
 def _update_status(run_dir: Path, **changes: Any) -> dict[str, Any]:
@@ -390,13 +408,17 @@ def _update_status(run_dir: Path, **changes: Any) -> dict[str, Any]:
 
 
 def _checkpoint_pairs(run_dir: Path) -> list[tuple[int, Path, Path]]:
-    """``(steps, model_zip, replay_buffer_pkl)`` of every checkpoint with both files, newest first."""
+    """``(steps, model_zip, replay_buffer_pkl)`` of every complete checkpoint, newest first:
+    model, buffer and resume state, or only the first two in a run folder written before resume
+    states existed (``run.json`` without ``exact_resume``)."""
     ckpt = Path(run_dir) / "checkpoints"
+    status_path = Path(run_dir) / "run.json"
+    exact = status_path.exists() and json.loads(status_path.read_text()).get("exact_resume", False)
     pairs = []
     for model_zip in ckpt.glob("model_*_steps.zip"):
         steps = int(model_zip.stem.split("_")[1])
         buffer = ckpt / f"replay_buffer_{steps}_steps.pkl"
-        if buffer.exists():
+        if buffer.exists() and (_state_path(model_zip).exists() or not exact):
             pairs.append((steps, model_zip, buffer))
     return sorted(pairs, reverse=True)
 
@@ -418,9 +440,18 @@ def load_checkpoint(run_dir: Path, config: ExperimentConfig, env: Any) -> BaseAl
         raise ValueError(f"{run_dir} has no checkpoint to resume from; start it again with train")
     failures = []
     for steps, model_zip, buffer in pairs:
+        state_file = _state_path(model_zip)
         try:
-            model = load_algorithm(algo_class(config.algo), model_zip, env=env, tensorboard_log=str(run_dir / "tb"))
+            # with a resume state the env is not reset: resume_state.restore puts each copy on its saved day
+            model = load_algorithm(algo_class(config.algo), model_zip, env=env, tensorboard_log=str(run_dir / "tb"),
+                                   force_reset=not state_file.exists())
             model.load_replay_buffer(buffer)
+            if state_file.exists():
+                resume_state.restore(model, pickle.loads(state_file.read_bytes()))
+            else:
+                print(f"evsafe: checkpoint at {steps} steps in {run_dir} has no resume state (an older run); the "
+                      "resumed run restarts its env copies and random generators, so it is not the uninterrupted "
+                      "run bit for bit", file=sys.stderr)
         except Exception as err:  # any damage: zip, pickle, torch or shape errors
             failures.append(f"{model_zip.name} ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})")
             print(f"evsafe: checkpoint at {steps} steps in {run_dir} is damaged ({failures[-1]}); "
@@ -493,7 +524,8 @@ def _callbacks(config: ExperimentConfig, scenarios, run_dir: Path, model: BaseAl
     if config.train.base != "none" and config.train.residual_actor_warmup_days > 0:
         callbacks.append(ActorWarmup(config.train.residual_actor_warmup_days * steps_per_day))
     if config.train.checkpoint_every_episodes > 0:
-        callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day))
+        callbacks.append(CheckpointWithBuffer(run_dir, config.train.checkpoint_every_episodes * steps_per_day,
+                                              steps_per_day))
     return CallbackList(callbacks)
 
 
@@ -508,7 +540,7 @@ def train(config: ExperimentConfig, run_dir: str | Path, progress_bar: bool = Fa
     target = total_timesteps(config, scenarios)
     save_config(config, run_dir / "config.yaml")
     _update_status(run_dir, algo=config.algo, seed=config.seed, target_timesteps=target,
-                   completed_timesteps=0, finished=False)
+                   completed_timesteps=0, finished=False, exact_resume=True)
     model = build_model(config, make_training_env(config, scenarios), tensorboard_log=str(run_dir / "tb"),
                         scenarios=scenarios)
     if config.algo == "sacl":
