@@ -342,3 +342,56 @@ def test_kernels_skip_only_what_is_zero(config):
         n_skipped += int((n_ch - st["active_n"][env.slot, env.t]).sum())
         env.step(a)
     assert n_skipped > 0.5 * 2 * env.n_steps * k_envs * n_ch  # most charger-steps had nothing to compute
+
+
+# --- every supported formulation x reward shaping, against the single env ---------------------
+
+from itertools import product  # noqa: E402
+
+from evsafe.algos import CostPenaltyReward  # noqa: E402
+from evsafe.envs.batched import BatchedRewardShaping  # noqa: E402
+from evsafe.envs.batched_kernels import ACTION_MODE_CODES  # noqa: E402
+from evsafe.envs.ev_charging_grid import ACTION_GRANULARITIES, OBSERVATIONS, TRADING_MODES  # noqa: E402
+from evsafe.envs.wrappers import EnergyCreditReward  # noqa: E402
+
+#: reward shaping of the training env: (energy credit AUD/kWh or None, cost penalty mu or None)
+SHAPINGS = {"none": (None, None), "credit": (0.26, None), "penalty": (None, 10.0), "credit+penalty": (0.26, 10.0)}
+FORMULATIONS = list(product(ACTION_MODE_CODES, ACTION_GRANULARITIES, TRADING_MODES, OBSERVATIONS))
+
+
+def _shaped_single(env, price, mu):
+    """The single env behind the wrappers ``evsafe.training.run.make_env`` puts on it, in its order."""
+    if price is not None:
+        env = EnergyCreditReward(env, price)
+    if mu is not None:
+        env = CostPenaltyReward(env, mu=mu)
+    return env
+
+
+@pytest.mark.parametrize("shaping", list(SHAPINGS))
+@pytest.mark.parametrize(("mode", "granularity", "trading", "observation"), FORMULATIONS,
+                         ids=["-".join(f) for f in FORMULATIONS])
+def test_every_formulation_and_shaping_matches_the_single_env(mode, granularity, trading, observation, shaping):
+    config = {"action_mode": mode, "action_granularity": granularity, "trading": trading, "observation": observation,
+              "preset": "stressed"}
+    price, mu = SHAPINGS[shaping]
+    n_envs, seed = 2, 11
+    batched = BatchedEVChargingGrid(n_envs, n_days=5, **config)
+    venv = BatchedRewardShaping(batched, price, mu) if (price, mu) != (None, None) else batched
+    refs = [_shaped_single(EVChargingGridEnv(batched.config, scenarios=batched.scenarios, network=batched.network),
+                           price, mu) for _ in range(n_envs)]
+    batched.seed(seed)
+    obs = venv.reset()
+    ref_obs = np.stack([env.reset(seed=seed + k)[0] for k, env in enumerate(refs)])
+    np.testing.assert_allclose(obs, ref_obs, rtol=0, atol=1e-6)
+    rng = np.random.default_rng(seed)
+    for step in range(40):
+        scale = 1.4 if step % 3 == 0 else 1.0  # actions beyond [-1, 1] every third step (they are clipped)
+        actions = rng.uniform(-scale, scale, size=(n_envs, batched.action_space.shape[0]))
+        obs, rewards, _, infos = venv.step(actions)
+        for k, env in enumerate(refs):
+            o, r, _, _, info = env.step(actions[k])
+            assert abs(rewards[k] - r) < 1e-9, (step, k)
+            for key, value in info.items():
+                np.testing.assert_allclose(infos[k][key], value, rtol=0, atol=1e-9, err_msg=f"{key} at step {step}")
+            np.testing.assert_allclose(obs[k], o, rtol=0, atol=1e-6)
