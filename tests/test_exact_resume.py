@@ -20,11 +20,11 @@ from evsafe.training.run import latest_checkpoint, resume, train
 from tests.helpers import TINY
 
 REPO = Path(__file__).resolve().parents[1]
-#: SACL on two env copies (the batched env), 12 training days (6 per copy), a checkpoint every 2
+#: SACL on two env copies (the batched env), 8 training days (4 per copy), a checkpoint every 2
 #: days (192 steps: one day per copy), held-out evaluations every 2 days with model selection on
 #: the validation day
 CONFIG = {**TINY, "algo": "sacl",
-          "train": {**TINY["train"], "episodes": 12, "n_envs": 2, "checkpoint_every_episodes": 2,
+          "train": {**TINY["train"], "episodes": 8, "n_envs": 2, "checkpoint_every_episodes": 2,
                     "eval_every_episodes": 2}}
 COMPARED = ("episodes.csv", "learning_curve.csv", "validation_curve.csv")
 
@@ -39,18 +39,18 @@ KILLED_RUN = textwrap.dedent('''
 
     where, run_dir = sys.argv[1], Path(sys.argv[2])
     die = lambda: os.kill(os.getpid(), signal.SIGKILL)
-    if where == "day":  # in the middle of the fourth day of each copy, after the checkpoint at 576 steps
+    if where == "day":  # in the middle of the fourth (last) day of each copy, after the checkpoint at 576 steps
         step = run.EpisodeMetricsCallback._on_step
         def on_step(self):
             if self.num_timesteps >= 3 * 2 * 96 + 2 * 40:
                 die()
             return step(self)
         run.EpisodeMetricsCallback._on_step = on_step
-    elif where == "evaluation":  # inside the validation evaluation at 768 steps (two evaluations every 192)
+    elif where == "evaluation":  # inside the validation evaluation at 576 steps (two evaluations every 192)
         evaluate, calls = run.evaluate, []
         def killing_evaluate(*args, **kwargs):
             calls.append(1)
-            if len(calls) == 10:
+            if len(calls) == 8:
                 die()
             return evaluate(*args, **kwargs)
         run.evaluate = killing_evaluate
@@ -92,8 +92,9 @@ def test_a_run_killed_anywhere_resumes_into_the_uninterrupted_run(where, uninter
     assert killed.returncode == -9, killed.stderr[-2000:]  # it died by SIGKILL, at the chosen point
     assert not json.loads((run_dir / "run.json").read_text())["finished"]
     model_zip, _ = latest_checkpoint(run_dir)
-    # the newest complete checkpoint: 576 steps, or 384 when the one at 576 was being written
-    assert model_zip.name == ("model_384_steps.zip" if where == "checkpoint" else "model_576_steps.zip")
+    # the newest complete checkpoint: 576 steps, or 384 when the one at 576 was not yet written
+    # (killed in the evaluation at 576 steps, which comes before that checkpoint) or half written
+    assert model_zip.name == ("model_576_steps.zip" if where == "day" else "model_384_steps.zip")
     resume(run_dir)
     for name in COMPARED:
         assert (run_dir / name).read_bytes() == (uninterrupted / name).read_bytes(), name
