@@ -65,11 +65,25 @@ def convergence_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str,
     curves: dict[str, np.ndarray] = {}
     runs = plain_runs(runs)
     ok = runs[(runs["status"] == "ok") & np.isclose(runs["beta"], beta)]
-    for algo, group in ok.groupby("algo", sort=False):
+    for key, group in _by_learner(ok):
         rewards = [pd.read_csv(Path(root) / d / "episodes.csv")["reward_aud"].to_numpy() for d in group["run_dir"]]
         n = min(len(r) for r in rewards)
-        curves[str(algo)] = np.stack([r[:n] for r in rewards])
+        curves[key] = np.stack([r[:n] for r in rewards])
     return curves
+
+
+def _by_learner(runs: pd.DataFrame):
+    """``(key, runs)`` per learner: the algorithm, and for a residual learner (``base`` other than
+    ``"none"``) ``"<algo> (residual on <base>)"``, in the order the runs come."""
+    base = runs["base"].fillna("none") if "base" in runs else pd.Series("none", index=runs.index)
+    keys = [a if b == "none" else f"{a} (residual on {b})" for a, b in zip(runs["algo"], base, strict=True)]
+    return runs.groupby(pd.Series(keys, index=runs.index, name="learner"), sort=False)
+
+
+def learner_label(key: str) -> str:
+    """A learner key of :func:`_by_learner` for a legend (``SACL``, ``SAC (penalty) (residual on mpc)``)."""
+    algo, _, rest = key.partition(" ")
+    return ALGO_LABELS.get(algo, algo) + (f" {rest}" if rest else "")
 
 
 def plot_reward_convergence(runs: pd.DataFrame, beta: float, path: Path, smooth: int = 5) -> Path:
@@ -78,7 +92,7 @@ def plot_reward_convergence(runs: pd.DataFrame, beta: float, path: Path, smooth:
     for algo, r in convergence_curves(runs, beta, Path(path).parent).items():
         sm = np.stack([_moving_average(row, smooth) for row in r])
         ep = np.arange(1, sm.shape[1] + 1)
-        ax.plot(ep, sm.mean(axis=0), label=f"{ALGO_LABELS.get(algo, algo)} ({len(r)} seeds)")
+        ax.plot(ep, sm.mean(axis=0), label=f"{learner_label(algo)} ({len(r)} seeds)")
         if len(r) > 1:
             ax.fill_between(ep, sm.min(axis=0), sm.max(axis=0), alpha=0.2)
     ax.set_xlabel("training episode (one day)")
@@ -169,14 +183,14 @@ def learning_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str, pd
     out: dict[str, pd.DataFrame] = {}
     runs = plain_runs(runs)
     ok = runs[(runs["status"] == "ok") & np.isclose(runs["beta"], beta)] if len(runs) else runs
-    for algo, group in ok.groupby("algo", sort=False):
+    for key, group in _by_learner(ok):
         frames = []
         for seed, run_dir in zip(group["seed"], group["run_dir"], strict=True):
             path = Path(root) / run_dir / "learning_curve.csv"
             if path.exists():
                 frames.append(pd.read_csv(path).assign(seed=int(seed)))
         if frames:
-            out[str(algo)] = pd.concat(frames, ignore_index=True)
+            out[key] = pd.concat(frames, ignore_index=True)
     return out
 
 
@@ -192,7 +206,7 @@ def plot_learning_curves(curves: dict[str, pd.DataFrame], references: dict[str, 
         for algo, frame in with_lambda.items():
             stats = frame.groupby("train_days")["lambda"].agg(["mean", "std"]).fillna(0.0)
             days = stats.index.to_numpy(dtype=float)
-            line, = ax.plot(days, stats["mean"], label=ALGO_LABELS.get(algo, algo))
+            line, = ax.plot(days, stats["mean"], label=learner_label(algo))
             ax.fill_between(days, stats["mean"] - stats["std"], stats["mean"] + stats["std"], color=line.get_color(), alpha=0.2)
         ax.set_xlabel("training day")
         ax.set_ylabel("Lagrange multiplier lambda (train/lambda)")
@@ -201,7 +215,7 @@ def plot_learning_curves(curves: dict[str, pd.DataFrame], references: dict[str, 
         for algo, frame in curves.items():
             stats = frame.groupby("train_days")[metric].agg(["mean", "std"]).fillna(0.0)
             days = stats.index.to_numpy(dtype=float)
-            line, = ax.plot(days, stats["mean"], label=ALGO_LABELS.get(algo, algo))
+            line, = ax.plot(days, stats["mean"], label=learner_label(algo))
             ax.fill_between(days, stats["mean"] - stats["std"], stats["mean"] + stats["std"],
                             color=line.get_color(), alpha=0.2)
         for (name, totals), style in zip(references.items(), ("--", ":", "-.", (0, (1, 3))), strict=False):

@@ -79,6 +79,8 @@ FILTERED_TRAINING_ALGOS: tuple[str, ...] = ("sacl", "sac")
 #: Default ``filtered_training_seeds``: one filtered training run per algorithm of
 #: :data:`FILTERED_TRAINING_ALGOS` (seed 0), enough for Fig. 6 at a sixth of the default sweep's runs.
 FILTERED_TRAINING_SEEDS = 1
+#: The reference policies drawn as lines in the learning curves (Fig. 5).
+FIGURE_REFERENCES: tuple[str, ...] = ("mpc", "oracle")
 #: Suffix of a policy's row behind the safety filter.
 FILTER_SUFFIX = "+filter"
 
@@ -407,7 +409,8 @@ def reproduce(options: ReproduceOptions, out_dir: str | Path = "results",
     atomic.write_text(out_dir / "table1.md", markdown + "\n")
 
 
-    references = {name: baselines[name] for name in ("rule_based", "oracle")}
+    # the MPC (the residual learners' base and start) and the AC-safe oracle (the bound) as lines
+    references = {name: baselines[name] for name in FIGURE_REFERENCES}
     for figure, status in make_figures(out_dir, runs, base, references=references).items():
         if status != "written":
             warnings.warn(f"{figure} not drawn: {status} (see runs.csv)", stacklevel=2)
