@@ -119,8 +119,7 @@ def add_sessions(
                 break
     new = _sessions(station, charger, arr, dep, e_arrival, e_target, demand_kwh, battery)
     placed = charger >= 0
-    merged = EVSessions(**{f.name: np.concatenate([getattr(sessions, f.name), getattr(new, f.name)[placed]])
-                           for f in dataclasses.fields(EVSessions)})
+    merged = concat_sessions(sessions, _rows(new, np.flatnonzero(placed)))
     order = np.lexsort((np.arange(merged.station.size), merged.arrival_step, merged.station))
     return _rows(merged, order), _rows(new, np.flatnonzero(~placed))
 
@@ -150,6 +149,12 @@ def _sessions(station, charger, arr, dep, e_arrival, e_target, demand_kwh, batte
         e_max_kwh=np.full(k, battery.e_max_kwh), eta_ch=np.full(k, battery.eta_ch),
         eta_dis=np.full(k, battery.eta_dis), e_requested_kwh=demand_kwh,
     )
+
+
+def concat_sessions(*parts: EVSessions) -> EVSessions:
+    """The sessions of ``parts`` one after the other (each field concatenated, order kept)."""
+    return EVSessions(**{f.name: np.concatenate([np.asarray(getattr(p, f.name)) for p in parts])
+                         for f in dataclasses.fields(EVSessions)})
 
 
 def _rows(sessions: EVSessions, idx: np.ndarray) -> EVSessions:

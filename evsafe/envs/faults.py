@@ -26,8 +26,8 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 
-from evsafe.data import BatteryConfig, EVSessions, Scenario, ScenarioSet
-from evsafe.data.assignment import add_sessions
+from evsafe.data import BatteryConfig, Scenario, ScenarioSet
+from evsafe.data.assignment import add_sessions, concat_sessions
 
 
 class VoltageMeasurementFault(gym.ObservationWrapper):
@@ -149,8 +149,6 @@ def more_arrivals(scenarios: ScenarioSet, extra_fraction: float, seed: int = 0,
         arrival_h = np.clip(arrival[pick] * day.dt_h + rng.uniform(-0.5, 0.5, size=n_extra), 0.0, 24.0 - 1e-9)
         sessions, away = add_sessions(day.sessions, arrival_h, stay[pick] * day.dt_h, demand[pick], station[pick],
                                       scenarios.stations, day.dt_h, battery, rng)
-        turned_away = EVSessions(**{f.name: np.concatenate([getattr(day.turned_away, f.name), getattr(away, f.name)])
-                                    for f in dataclasses.fields(EVSessions)})
-        return dataclasses.replace(day, sessions=sessions, turned_away=turned_away)
+        return dataclasses.replace(day, sessions=sessions, turned_away=concat_sessions(day.turned_away, away))
 
     return _on_test_days(scenarios, add)
