@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from evsafe.algos.buffers import DEFAULT_COST_KEY, read_costs
+from evsafe.envs.wrappers import cost_penalty
 
 
 class CostPenaltyReward(gym.Wrapper):
@@ -34,6 +35,6 @@ class CostPenaltyReward(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         cost = float(read_costs([info], self.cost_key, 1, dtype=np.float64)[0])
-        # an inner reward wrapper may already have recorded the env's own reward: keep it
-        info = dict(info, raw_reward=float(info.get("raw_reward", reward)))
-        return obs, float(reward) - self.mu * cost, terminated, truncated, info
+        # an inner reward wrapper may already have recorded the env's own reward: cost_penalty keeps it
+        reward, entries = cost_penalty(reward, cost, self.mu, info)
+        return obs, reward, terminated, truncated, dict(info, **entries)

@@ -41,6 +41,7 @@ from evsafe.envs.ev_charging_grid import (
     choose_day,
     generator_from_state,
 )
+from evsafe.envs.wrappers import cost_penalty, energy_credit
 from evsafe.grid.voltage import make_voltage_model
 
 # per-(step, charger) schedule tables, read in place by the kernels
@@ -519,8 +520,9 @@ class BatchedEVChargingGrid(VecEnv):
 class BatchedRewardShaping(VecEnvWrapper):
     """The training reward wrappers of ``evsafe.training.run.make_env`` for a whole batch:
     :class:`~evsafe.envs.EnergyCreditReward` (``+ price x sum(battery_delta_kwh)``) and then
-    :class:`~evsafe.algos.CostPenaltyReward` (``- mu x cost``), with the same ``info`` entries
-    (``raw_reward``, ``energy_credit_aud``). ``price`` / ``mu`` ``None`` leave that wrapper out."""
+    :class:`~evsafe.algos.CostPenaltyReward` (``- mu x cost``), through the same definitions
+    (:func:`evsafe.envs.wrappers.energy_credit`, :func:`~evsafe.envs.wrappers.cost_penalty`) and
+    with the same ``info`` entries (``raw_reward``, ``energy_credit_aud``). ``price`` / ``mu`` ``None`` leave that wrapper out."""
     def __init__(self, venv: VecEnv, price_aud_per_kwh: float | None = None, mu: float | None = None) -> None:
         super().__init__(venv)
         self.price_aud_per_kwh = None if price_aud_per_kwh is None else float(price_aud_per_kwh)
@@ -537,16 +539,13 @@ class BatchedRewardShaping(VecEnvWrapper):
         delta = getattr(self.venv.unwrapped, "last_battery_delta_kwh", None)
         delta_sums = None if delta is None or self.price_aud_per_kwh is None else delta.sum(axis=1).tolist()
         for k, info in enumerate(infos):  # the step's own dicts: their new entries are added in place
-            raw = float(rewards[k])
             if self.price_aud_per_kwh is not None:
                 battery_kwh = delta_sums[k] if delta_sums is not None else float(np.sum(info["battery_delta_kwh"]))
-                credit = self.price_aud_per_kwh * battery_kwh
-                info["raw_reward"] = float(info.get("raw_reward", raw))
-                info["energy_credit_aud"] = credit
-                rewards[k] = raw + credit
+                rewards[k], entries = energy_credit(rewards[k], battery_kwh, self.price_aud_per_kwh, info)
+                info.update(entries)
             if self.mu is not None:
-                info["raw_reward"] = float(info.get("raw_reward", rewards[k]))
-                rewards[k] = float(rewards[k]) - self.mu * float(info["cost"])
+                rewards[k], entries = cost_penalty(rewards[k], info["cost"], self.mu, info)
+                info.update(entries)
         return obs, rewards, dones, infos
 
 

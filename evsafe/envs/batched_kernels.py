@@ -7,10 +7,11 @@ place from the per-day stacks (``(n_days, n_steps + 1, n_ch)`` for the schedule 
 observation, ``(n_days, n_steps, ...)`` for prices, PV and base load; ``slot[k]`` is sub-env ``k``'s day,
 ``t[k]`` its step) instead of gathering them into temporaries first.
 
-**The same floating-point operations as numpy.** Every kernel performs the operations of the
-numpy code of :class:`~evsafe.envs.EVChargingGridEnv` (``evsafe.envs.physics``) in the same order,
-every ``np.maximum`` / ``np.minimum`` / ``np.clip`` is :func:`_maximum` / :func:`_minimum`
-(numpy's NaN and tie rules, so even the signs of zeros are numpy's), and every sum over chargers,
+**The same floating-point operations as numpy.** The per-element formulas are those of
+``evsafe.envs.physics`` itself (its ``@formula`` scalar functions, inlined here; the single env
+applies the same functions through ufuncs compiled from them), ``max`` / ``min`` are
+:func:`~evsafe.envs.physics.maximum` / :func:`~evsafe.envs.physics.minimum` (numpy's NaN and tie
+rules, so even the signs of zeros are numpy's), and every sum over chargers,
 stations or buses is :func:`pairwise_sum`, numpy's own summation order for ``ndarray.sum`` (8
 interleaved accumulators, halving above 128 terms); numba compiles without ``fastmath``, so
 nothing is re-associated or fused. The products that go through BLAS
@@ -38,24 +39,39 @@ env compiles the kernels, later ones load the cache (docs/benchmarks.md has the 
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numba as nb
 import numpy as np
 
+from evsafe.envs import physics
+from evsafe.envs.physics import (
+    bid_kw,
+    charge_limit_kw,
+    clip,
+    deadline_mapped_kw,
+    deadline_slack_kwh,
+    discharge_limit_kw,
+    energy_change_kwh,
+    excess_action_kw,
+    export_kw,
+    fast_power_kw,
+    greedy_trade,
+    import_kw,
+    laxity_fraction,
+    must_power_kw,
+    offer_kw,
+    requested_power_kw,
+    shortfall_kwh,
+    traded_kw,
+    v2g_power_kw,
+    violation_pu,
+)
+from evsafe.envs.physics import maximum as _maximum
+
 #: action modes as kernel codes (``EVChargingGridConfig.action_mode``)
 ACTION_MODE_CODES = {"power": 0, "deadline": 1, "deadline_g2v": 2}
-
-
-@nb.njit(cache=True, inline="always")
-def _maximum(a: float, b: float) -> float:
-    """``np.maximum(a, b)`` exactly: NaN from either side, and ``b`` on a tie (so the sign of a
-    zero is numpy's: ``np.maximum(-0.0, 0.0)`` is ``+0.0``; Python's ``max`` would give ``-0.0``)."""
-    return a if (a > b or a != a) else b
-
-
-@nb.njit(cache=True, inline="always")
-def _minimum(a: float, b: float) -> float:
-    """``np.minimum(a, b)`` exactly (see :func:`_maximum`)."""
-    return a if (a < b or a != a) else b
 
 
 @nb.njit(cache=True, inline="always")
@@ -251,43 +267,33 @@ def charger_step(a_ch, action_col, mode, over, slot, t, e, connected, e_min, e_m
             a = a_r[action_col[c]]
             ek, target = e_r[c], target_r[c]
             # eqs. (1)-(3): signed action -> requested power
-            p_req = a * (charge_kw[c] if a >= 0.0 else discharge_kw[c])
+            p_req = requested_power_kw(a, charge_kw[c], discharge_kw[c])
             shift[c] = 0.0
             if conn_r[c] == 0.0:  # no EV: eq. (5) with A = 0 leaves exactly 0 kW
                 p = 0.0
-                clipped = abs(p_req) if mode == 0 else _maximum(abs(a) - 1.0, 0.0) * (charge_kw[c] if a >= 0 else discharge_kw[c])
+                clipped = abs(p_req) if mode == 0 else excess_action_kw(a, charge_kw[c], discharge_kw[c])
                 delta = 0.0
             else:
                 conn, eta_ch, eta_dis = conn_r[c], etac_r[c], etad_r[c]
                 # eqs. (1), (2), (5): the feasible interval, and the projection onto it
-                upper = _minimum(charge_kw[c], (emax_r[c] - ek) / (eta_ch * dt_h))
-                lower = _minimum(discharge_kw[c], (ek - emin_r[c]) * eta_dis / dt_h)
-                upper = _maximum(upper, 0.0) * conn
-                lower = -_maximum(lower, 0.0) * conn
-                p = _minimum(_maximum(p_req, lower), upper)
+                upper = charge_limit_kw(ek, emax_r[c], eta_ch, conn, charge_kw[c], dt_h)
+                lower = discharge_limit_kw(ek, emin_r[c], eta_dis, conn, discharge_kw[c], dt_h)
+                p = clip(p_req, lower, upper)
                 clipped = abs(p_req - p)
                 if mode != 0:  # the deadline mappings (physics.deadline_power_kw)
                     p_power_mode = p
-                    a_dl = _minimum(_maximum(a, -1.0), 1.0)
+                    a_dl = clip(a, -1.0, 1.0)
                     if mode == 2:
                         a_dl = 0.5 * (a_dl + 1.0)
-                    steps_left = _maximum(depstep_r[c] - s, 1.0)
-                    later = (steps_left - 1.0) * charge_kw[c] * eta_ch * dt_h
-                    slack = later + ek - target
-                    p_must = _maximum(-slack / (eta_ch * dt_h), 0.0)
-                    p_v2g = -slack * eta_dis / dt_h if slack > 0 else p_must
-                    p_fast = _maximum(target - ek, 0.0) / (eta_ch * dt_h)
-                    p_must = _minimum(_maximum(p_must, lower), upper)
-                    p_v2g = _minimum(_maximum(p_v2g, lower), p_must)
-                    p_fast = _minimum(_maximum(p_fast, p_must), upper)
-                    if a_dl >= 0.0:
-                        p = p_must + a_dl * (p_fast - p_must)
-                    else:
-                        p = p_must + a_dl * (p_must - p_v2g)
+                    slack = deadline_slack_kwh(ek, target, _maximum(depstep_r[c] - s, 1.0), charge_kw[c], eta_ch, dt_h)
+                    p_must = must_power_kw(slack, eta_ch, lower, upper, dt_h)
+                    p_v2g = v2g_power_kw(slack, eta_ch, eta_dis, lower, p_must, dt_h)
+                    p_fast = fast_power_kw(ek, target, eta_ch, p_must, upper, dt_h)
+                    p = deadline_mapped_kw(a_dl, p_v2g, p_must, p_fast)
                     shift[c] = abs(p - p_power_mode)
-                    clipped = _maximum(abs(a) - 1.0, 0.0) * (charge_kw[c] if a >= 0 else discharge_kw[c])
+                    clipped = excess_action_kw(a, charge_kw[c], discharge_kw[c])
                 # eq. (4)
-                delta = (p * eta_ch if p >= 0.0 else p / eta_dis) * dt_h
+                delta = energy_change_kwh(p, eta_ch, eta_dis, dt_h)
             e_new = ek + delta
             p_out[k, c] = p
             clipped_out[k, c] = clipped
@@ -298,7 +304,7 @@ def charger_step(a_ch, action_col, mode, over, slot, t, e, connected, e_min, e_m
                 e_next_out[k, c] = e_new * (1.0 - (1.0 if dep_r[c] else 0.0))
             ev_energy_out[k, c] = e_new * conn_r[c]
             ageing[c] = abs(delta) / cap_r[c]
-            unmet[c] = _maximum(target - e_new, 0.0) * (1.0 if dep_r[c] else 0.0)
+            unmet[c] = shortfall_kwh(target, e_new, 1.0 if dep_r[c] else 0.0)
         row_out[k, 0] = kappa_half * pairwise_sum(ageing, 0, n_ch) / cycle_life  # eq. (6) x kappa
         row_out[k, 1] = pairwise_sum(unmet, 0, n_ch)  # eq. (12) / sigma
         row_out[k, 2] = pairwise_sum(clipped_out[k], 0, n_ch)
@@ -331,29 +337,28 @@ def station_step(ev_kw, pv_kw, actions, trade_col, greedy, over, buy, sell, trad
         for s in range(n_st):
             net_out[k, s] = ev_kw[k, s] - pv_kw[k, s]
             if greedy:
-                a_tr = 1.0 if buy[k] >= sell[k] else -1.0
+                a_tr = greedy_trade(buy[k], sell[k])
             else:
                 a_tr = actions[k, trade_col + s]
             fraction[s] = 0.5 * (a_tr + 1.0)
         trade_action_clipped = 0.0
         if over[k]:
             for s in range(n_st):
-                clipped_fraction = _minimum(_maximum(fraction[s], 0.0), 1.0)
+                clipped_fraction = clip(fraction[s], 0.0, 1.0)
                 work[s] = abs(fraction[s] - clipped_fraction)
                 fraction[s] = clipped_fraction
             trade_action_clipped = pairwise_sum(work, 0, n_st)
         for s in range(n_st):
-            offer[s] = fraction[s] * _maximum(-net_out[k, s], 0.0)
-            bid[s] = fraction[s] * _maximum(net_out[k, s], 0.0)
+            offer[s] = offer_kw(net_out[k, s], fraction[s])
+            bid[s] = bid_kw(net_out[k, s], fraction[s])
         total_offer, total_bid = pairwise_sum(offer, 0, n_st), pairwise_sum(bid, 0, n_st)
         matched = min(total_offer, total_bid)  # Python's min, as physics.match_trades_kw
         for s in range(n_st):
             if matched > 0.0:
-                trade = bid[s] * (matched / total_bid) - offer[s] * (matched / total_offer)
+                trade = traded_kw(bid[s], offer[s], matched, total_bid, total_offer)
             else:
                 trade = 0.0
-            residual = net_out[k, s] - trade
-            imp, exp = _maximum(residual, 0.0), _maximum(-residual, 0.0)
+            imp, exp = import_kw(net_out[k, s], trade), export_kw(net_out[k, s], trade)
             trade_out[k, s], import_out[k, s], export_out[k, s] = trade, imp, exp
             work[s] = imp * buy[k] - exp * sell[k]
             station_cost_out[k, s] = (work[s] + trade * trade_price[k]) * dt_h
@@ -412,7 +417,7 @@ def voltage_cost(v, v_lower, v_upper, beta, vvn_out, row_out):
         for b in range(n_bus):
             above += v[k, b] > v_upper
             below += v[k, b] < v_lower
-            excess[b] = _maximum(v[k, b] - v_upper, 0.0) + _maximum(v_lower - v[k, b], 0.0)
+            excess[b] = violation_pu(v[k, b], v_lower, v_upper)
         vvn = above + below
         vva = pairwise_sum(excess, 0, n_bus)
         vvn_out[k] = vvn
@@ -450,8 +455,7 @@ def observations(rows, slot, t, e, v, static_obs, e_target, inv_capacity, steps_
                 c = chargers[j]
                 gap = target_r[c] - e_r[c]
                 out[er_start + 3 * c] = _maximum(gap, 0.0) * inv_cap_r[c]
-                laxity = (steps_left_r[c] - _maximum(gap, 0.0) * inv_full_r[c]) * inv_n_steps
-                out[ext_start + 3 * c] = _minimum(_maximum(laxity, -1.0), 1.0)
+                out[ext_start + 3 * c] = laxity_fraction(steps_left_r[c], gap, inv_full_r[c], inv_n_steps)
                 out[ext_start + 3 * c + 1] = _maximum(-gap, 0.0) * inv_cap_r[c]
         else:
             for j in range(n_connected):
@@ -459,3 +463,30 @@ def observations(rows, slot, t, e, v, static_obs, e_target, inv_capacity, steps_
                 out[er_start + 3 * c] = _maximum(target_r[c] - e_r[c], 0.0) * inv_cap_r[c]
         for b in range(n_bus):
             out[v_start + b] = (v_r[b] - v_mid) * v_half_inv
+
+
+def _flush_caches_compiled_against_other_physics() -> None:
+    """Empty this module's on-disk numba caches when ``evsafe.envs.physics`` changed since they
+    were written. numba invalidates a cache when the kernel's own file changes, not when a
+    function it inlines from another module does, so an edited formula would otherwise keep its
+    old compiled copy in the kernels while the single env's ufuncs (cached against physics.py
+    itself) take the new one. A stamp file next to the caches holds the SHA-256 of physics.py's
+    source that they were compiled against."""
+    source = Path(physics.__file__).read_bytes()
+    stamp = hashlib.sha256(source).hexdigest()
+    kernels = [obj for obj in globals().values() if isinstance(obj, nb.core.registry.CPUDispatcher)
+               and obj._cache is not None and obj._cache._enabled]
+    if not kernels:
+        return
+    stamp_file = Path(kernels[0]._cache.cache_path) / "batched_kernels.physics-sha256"
+    try:
+        if stamp_file.exists() and stamp_file.read_text().strip() == stamp:
+            return
+        for kernel in kernels:
+            kernel._cache.flush()
+        stamp_file.write_text(stamp + "\n")
+    except OSError:  # an unwritable cache directory: numba does not cache there either
+        pass
+
+
+_flush_caches_compiled_against_other_physics()

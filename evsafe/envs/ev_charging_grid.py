@@ -618,8 +618,8 @@ class EVChargingGridEnv(gym.Env):
         obs[self._obs_v] = (self.voltages_pu - self._v_mid) * self._v_half_inv
         if self.config.observation == "extended":
             gap = self._target_kwh[t] - self.energy_kwh
-            laxity = (self._steps_left[t] - np.maximum(gap, 0.0) * self._inv_full_step_kwh[t]) * self._inv_n_steps
-            obs[self._obs_laxity] = np.clip(laxity, -1.0, 1.0)
+            obs[self._obs_laxity] = physics.laxity(self._steps_left[t], gap, self._inv_full_step_kwh[t],
+                                                   self._inv_n_steps)
             obs[self._obs_headroom] = np.maximum(-gap, 0.0) * self._inv_capacity[t]
         return obs
 
@@ -681,7 +681,7 @@ class EVChargingGridEnv(gym.Env):
             # the mapping is feasible by construction: what it changed against the paper's
             # mapping of the same action is reported instead of a projection
             deadline_shift_kw = float(np.abs(p_kw - p_power_mode).sum())
-            clipped_kw = np.maximum(np.abs(a_ch) - 1.0, 0.0) * np.where(a_ch >= 0, self._charge_kw, self._discharge_kw)
+            clipped_kw = physics.excess_action_power_kw(a_ch, self._charge_kw, self._discharge_kw)
         return ChargerRequest(p_kw, lower, upper, p_must, clipped_kw, deadline_shift_kw, a_tr, a_abs_max)
 
     def deadline_floor_kw(self) -> np.ndarray:

@@ -7,11 +7,216 @@ when charging the EV (grid-to-vehicle) and negative when discharging (vehicle-to
 station's net power ``net_kw = sum of its charger powers - its PV`` is positive when it
 consumes (deficit) and negative when it exports (surplus). Energies in kWh, powers in kW,
 time in hours, money in AUD.
+
+**One physics for both envs.** The per-element formulas (the requested power, the feasible
+interval, the deadline anchors and mapping, eq. 4's energy change, a bus's violation amount,
+the trading split, the grid exchange, the laxity observation) are written once, below, as
+scalar functions compiled by numba (``@formula``). The numba kernels of the batched env
+(``evsafe.envs.batched_kernels``) call them inline; the array functions of this module apply
+them element-wise through float64 numpy ufuncs compiled from the same source
+(:func:`elementwise`), so the single env and the kernels perform the same floating-point
+operations by construction. :func:`maximum` / :func:`minimum` are ``np.maximum`` /
+``np.minimum`` exactly (NaN from either side, ``b`` on a tie: the sign of a zero is numpy's).
+Numba compiles without ``fastmath``: nothing is re-associated or fused.
 """
 
 from __future__ import annotations
 
+import types
+from collections.abc import Callable
+
+import numba as nb
 import numpy as np
+
+
+def formula(fn: Callable) -> Callable:
+    """A scalar formula: compiled by numba for the kernels (inlined there, cached on disk)."""
+    return nb.njit(cache=True, inline="always")(fn)
+
+
+def elementwise(scalar: Callable, n_args: int) -> np.ufunc:
+    """The float64 numpy ufunc of a :func:`formula` with ``n_args`` arguments (broadcasting, any
+    shapes; other dtypes are cast to float64). Compiled from a copy of the formula's Python
+    function under the name ``<name>_ufunc``, so its on-disk cache never collides with the
+    kernels' compilation of the formula itself."""
+    fn = scalar.py_func
+    copy = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_ufunc", fn.__defaults__, fn.__closure__)
+    copy.__qualname__ = fn.__qualname__ + "_ufunc"
+    return nb.vectorize([nb.float64(*([nb.float64] * n_args))], cache=True)(copy).ufunc
+
+
+@formula
+def maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` exactly: NaN from either side, and ``b`` on a tie (so the sign of a
+    zero is numpy's: ``np.maximum(-0.0, 0.0)`` is ``+0.0``; Python's ``max`` would give ``-0.0``)."""
+    return a if (a > b or a != a) else b
+
+
+@formula
+def minimum(a: float, b: float) -> float:
+    """``np.minimum(a, b)`` exactly (see :func:`maximum`)."""
+    return a if (a < b or a != a) else b
+
+
+@formula
+def requested_power_kw(a: float, charge_kw: float, discharge_kw: float) -> float:
+    """Eqs. (1)-(3): ``a P^ch`` for ``a >= 0``, ``a P^disch`` below, kW."""
+    return a * (charge_kw if a >= 0.0 else discharge_kw)
+
+
+@formula
+def excess_action_kw(a: float, charge_kw: float, discharge_kw: float) -> float:
+    """The power an action outside ``[-1, 1]`` asks beyond the box, ``max(|a| - 1, 0)`` times
+    ``P^ch`` (``a >= 0``) or ``P^disch``, kW: what the deadline mappings report as clipped."""
+    return maximum(abs(a) - 1.0, 0.0) * (charge_kw if a >= 0 else discharge_kw)
+
+
+@formula
+def charge_limit_kw(e_kwh: float, e_max_kwh: float, eta_ch: float, connected: float, charge_kw: float,
+                    dt_h: float) -> float:
+    """Upper end of the feasible interval: ``max(min(P^ch, (E^max - E) / (eta^ch dt)), 0) A``, kW."""
+    return maximum(minimum(charge_kw, (e_max_kwh - e_kwh) / (eta_ch * dt_h)), 0.0) * connected
+
+
+@formula
+def discharge_limit_kw(e_kwh: float, e_min_kwh: float, eta_dis: float, connected: float, discharge_kw: float,
+                       dt_h: float) -> float:
+    """Lower end of the feasible interval: ``-max(min(P^disch, (E - E^min) eta^disch / dt), 0) A``, kW."""
+    return -maximum(minimum(discharge_kw, (e_kwh - e_min_kwh) * eta_dis / dt_h), 0.0) * connected
+
+
+@formula
+def clip(x: float, lower: float, upper: float) -> float:
+    """``min(max(x, lower), upper)`` with numpy's rules (the projection onto an interval)."""
+    return minimum(maximum(x, lower), upper)
+
+
+@formula
+def deadline_slack_kwh(e_kwh: float, e_target_kwh: float, steps_left: float, charge_kw: float, eta_ch: float,
+                       dt_h: float) -> float:
+    """Energy that may be given away and still leave the target reachable by charging at full
+    power in the ``L - 1`` later steps: ``(L - 1) P^ch eta^ch dt + E - E^dem``, kWh."""
+    return (steps_left - 1.0) * charge_kw * eta_ch * dt_h + e_kwh - e_target_kwh
+
+
+@formula
+def least_charge_kw(slack_kwh: float, eta_ch: float, dt_h: float) -> float:
+    """The least charging that keeps the target reachable, ``max(-slack / (eta^ch dt), 0)``, kW
+    (before the feasible interval)."""
+    return maximum(-slack_kwh / (eta_ch * dt_h), 0.0)
+
+
+@formula
+def must_power_kw(slack_kwh: float, eta_ch: float, lower_kw: float, upper_kw: float, dt_h: float) -> float:
+    """``p_must``: :func:`least_charge_kw` inside the feasible interval, kW."""
+    return clip(least_charge_kw(slack_kwh, eta_ch, dt_h), lower_kw, upper_kw)
+
+
+@formula
+def v2g_power_kw(slack_kwh: float, eta_ch: float, eta_dis: float, lower_kw: float, must_kw: float,
+                 dt_h: float) -> float:
+    """``p_v2g``: the most V2G that keeps the target reachable, ``-slack eta^disch / dt`` (without
+    slack: :func:`least_charge_kw`), within ``[lower_kw, p_must]``, kW."""
+    return clip(-slack_kwh * eta_dis / dt_h if slack_kwh > 0 else least_charge_kw(slack_kwh, eta_ch, dt_h),
+                lower_kw, must_kw)
+
+
+@formula
+def fast_power_kw(e_kwh: float, e_target_kwh: float, eta_ch: float, must_kw: float, upper_kw: float,
+                  dt_h: float) -> float:
+    """``p_fast``: the power that reaches the target soonest, ``(E^dem - E)^+ / (eta^ch dt)``,
+    within ``[p_must, upper_kw]``, kW."""
+    return clip(maximum(e_target_kwh - e_kwh, 0.0) / (eta_ch * dt_h), must_kw, upper_kw)
+
+
+@formula
+def deadline_mapped_kw(a: float, v2g_kw: float, must_kw: float, fast_kw: float) -> float:
+    """The ``deadline`` mapping given its anchors: linear from ``p_v2g`` (``a = -1``) through
+    ``p_must`` (``0``) to ``p_fast`` (``+1``), kW (``a`` already in ``[-1, 1]``)."""
+    return must_kw + a * (fast_kw - must_kw) if a >= 0.0 else must_kw + a * (must_kw - v2g_kw)
+
+
+@formula
+def energy_change_kwh(p_kw: float, eta_ch: float, eta_dis: float, dt_h: float) -> float:
+    """Eq. (4): ``p eta^ch dt`` when charging, ``p dt / eta^disch`` when discharging, kWh."""
+    return (p_kw * eta_ch if p_kw >= 0.0 else p_kw / eta_dis) * dt_h
+
+
+@formula
+def shortfall_kwh(e_target_kwh: float, e_kwh: float, departing: float) -> float:
+    """One charger's term of eq. (12) / sigma: ``(E^dem - E)^+`` if its EV leaves now, else 0, kWh."""
+    return maximum(e_target_kwh - e_kwh, 0.0) * departing
+
+
+@formula
+def violation_pu(v_pu: float, v_lower: float, v_upper: float) -> float:
+    """One bus's term of eq. (15): ``max(0, v - V_upper) + max(0, V_lower - v)``, p.u."""
+    return maximum(v_pu - v_upper, 0.0) + maximum(v_lower - v_pu, 0.0)
+
+
+@formula
+def greedy_trade(buy_aud_per_kwh: float, sell_aud_per_kwh: float) -> float:
+    """The greedy trading rule's action: ``+1`` where ``buy >= sell``, else ``-1``."""
+    return 1.0 if buy_aud_per_kwh >= sell_aud_per_kwh else -1.0
+
+
+@formula
+def offer_kw(net_kw: float, fraction: float) -> float:
+    """A station's offer: ``f`` times its surplus ``max(-net, 0)``, kW."""
+    return fraction * maximum(-net_kw, 0.0)
+
+
+@formula
+def bid_kw(net_kw: float, fraction: float) -> float:
+    """A station's bid: ``f`` times its deficit ``max(net, 0)``, kW."""
+    return fraction * maximum(net_kw, 0.0)
+
+
+@formula
+def traded_kw(bid: float, offer: float, matched_kw: float, total_bid_kw: float, total_offer_kw: float) -> float:
+    """A station's matched trade, ``bid M / total bid - offer M / total offered`` (``M > 0``), kW."""
+    return bid * (matched_kw / total_bid_kw) - offer * (matched_kw / total_offer_kw)
+
+
+@formula
+def import_kw(net_kw: float, trade_kw: float) -> float:
+    """Grid import after trading, ``max(net - trade, 0)``, kW."""
+    return maximum(net_kw - trade_kw, 0.0)
+
+
+@formula
+def export_kw(net_kw: float, trade_kw: float) -> float:
+    """Grid export after trading, ``max(-(net - trade), 0)``, kW."""
+    return maximum(-(net_kw - trade_kw), 0.0)
+
+
+@formula
+def laxity_fraction(steps_left: float, gap_kwh: float, inv_full_step_kwh: float, inv_n_steps: float) -> float:
+    """The extended observation's laxity: steps left minus the steps of full-power charging
+    still needed, ``(L - (E^dem - E)^+ / (P^ch eta^ch dt)) / n_steps``, clipped to ``[-1, 1]``."""
+    return clip((steps_left - maximum(gap_kwh, 0.0) * inv_full_step_kwh) * inv_n_steps, -1.0, 1.0)
+
+
+_requested_power_kw = elementwise(requested_power_kw, 3)
+_excess_action_kw = elementwise(excess_action_kw, 3)
+_charge_limit_kw = elementwise(charge_limit_kw, 6)
+_discharge_limit_kw = elementwise(discharge_limit_kw, 6)
+_clip = elementwise(clip, 3)
+_deadline_slack_kwh = elementwise(deadline_slack_kwh, 6)
+_must_power_kw = elementwise(must_power_kw, 5)
+_v2g_power_kw = elementwise(v2g_power_kw, 6)
+_fast_power_kw = elementwise(fast_power_kw, 6)
+_deadline_mapped_kw = elementwise(deadline_mapped_kw, 4)
+_energy_change_kwh = elementwise(energy_change_kwh, 4)
+_shortfall_kwh = elementwise(shortfall_kwh, 3)
+_violation_pu = elementwise(violation_pu, 3)
+_greedy_trade = elementwise(greedy_trade, 2)
+_offer_kw = elementwise(offer_kw, 2)
+_bid_kw = elementwise(bid_kw, 2)
+_traded_kw = elementwise(traded_kw, 5)
+_import_kw = elementwise(import_kw, 2)
+_export_kw = elementwise(export_kw, 2)
+_laxity_fraction = elementwise(laxity_fraction, 4)
 
 
 def action_to_power_kw(action: np.ndarray, charge_kw: np.ndarray, discharge_kw: np.ndarray) -> np.ndarray:
@@ -29,7 +234,13 @@ def action_to_power_kw(action: np.ndarray, charge_kw: np.ndarray, discharge_kw: 
     Returns:
         requested power per charger, kW (+ charge / - discharge), shape ``(n_ch,)``.
     """
-    return action * np.where(action >= 0.0, charge_kw, discharge_kw)
+    return _requested_power_kw(action, charge_kw, discharge_kw)
+
+
+def excess_action_power_kw(action: np.ndarray, charge_kw: np.ndarray, discharge_kw: np.ndarray) -> np.ndarray:
+    """:func:`excess_action_kw` per charger, kW, ``(n_ch,)``: what actions outside ``[-1, 1]`` ask
+    beyond the box (the deadline mappings report it as clipped power)."""
+    return _excess_action_kw(action, charge_kw, discharge_kw)
 
 
 def power_to_action(p_kw: np.ndarray, charge_kw: np.ndarray, discharge_kw: np.ndarray) -> np.ndarray:
@@ -60,11 +271,8 @@ def feasible_power_bounds_kw(
     Returns:
         ``(lower_kw, upper_kw)``, each shape ``(n_ch,)``, with ``lower_kw <= 0 <= upper_kw``.
     """
-    upper = np.minimum(charge_kw, (e_max_kwh - e_kwh) / (eta_ch * dt_h))
-    lower = np.minimum(discharge_kw, (e_kwh - e_min_kwh) * eta_dis / dt_h)
-    upper = np.maximum(upper, 0.0) * connected
-    lower = -np.maximum(lower, 0.0) * connected
-    return lower, upper
+    return (_discharge_limit_kw(e_kwh, e_min_kwh, eta_dis, connected, discharge_kw, dt_h),
+            _charge_limit_kw(e_kwh, e_max_kwh, eta_ch, connected, charge_kw, dt_h))
 
 
 def project_power_kw(
@@ -75,7 +283,7 @@ def project_power_kw(
     Returns:
         ``(p_kw, clipped_kw)``: feasible power per charger and ``|requested - feasible|``, kW.
     """
-    p = np.minimum(np.maximum(requested_kw, lower_kw), upper_kw)
+    p = _clip(requested_kw, lower_kw, upper_kw)
     return p, np.abs(requested_kw - p)
 
 
@@ -83,7 +291,7 @@ def battery_energy_change_kwh(
     p_kw: np.ndarray, eta_ch: np.ndarray, eta_dis: np.ndarray, dt_h: float
 ) -> np.ndarray:
     """``E_{i,t} - E_{i,t-1} = p^ch eta^ch dt - p^disch dt / eta^disch`` (eq. 4), kWh per charger."""
-    return np.where(p_kw >= 0.0, p_kw * eta_ch, p_kw / eta_dis) * dt_h
+    return _energy_change_kwh(p_kw, eta_ch, eta_dis, dt_h)
 
 
 def degradation_cost_aud(
@@ -99,7 +307,7 @@ def degradation_cost_aud(
 
 def unmet_demand_kwh(e_target_kwh: np.ndarray, e_kwh: np.ndarray, departing: np.ndarray) -> float:
     """Shortfall ``sum_i (E^dem_i - E_{i,dep_i})^+`` of the EVs that leave now (eq. 12 / sigma), kWh."""
-    return float((np.maximum(e_target_kwh - e_kwh, 0.0) * departing).sum())
+    return float(_shortfall_kwh(e_target_kwh, e_kwh, departing).sum())
 
 
 def match_trades_kw(net_kw: np.ndarray, trade_fraction: np.ndarray) -> tuple[np.ndarray, float]:
@@ -121,14 +329,14 @@ def match_trades_kw(net_kw: np.ndarray, trade_fraction: np.ndarray) -> tuple[np.
         ``(trade_kw, matched_kw)``: power bought from other stations per station
         (+ bought / - sold, sums to 0), and the matched volume ``M`` in kW.
     """
-    offer = trade_fraction * np.maximum(-net_kw, 0.0)
-    bid = trade_fraction * np.maximum(net_kw, 0.0)
+    offer = _offer_kw(net_kw, trade_fraction)
+    bid = _bid_kw(net_kw, trade_fraction)
     total_offer = float(offer.sum())
     total_bid = float(bid.sum())
     matched = min(total_offer, total_bid)
     if matched <= 0.0:
         return np.zeros_like(net_kw), 0.0
-    return bid * (matched / total_bid) - offer * (matched / total_offer), matched
+    return _traded_kw(bid, offer, matched, total_bid, total_offer), matched
 
 
 def greedy_trade_action(buy_aud_per_kwh, sell_aud_per_kwh):
@@ -136,8 +344,8 @@ def greedy_trade_action(buy_aud_per_kwh, sell_aud_per_kwh):
     ``buy >= sell``, else ``-1`` (``f = 0``). Matching a surplus with a deficit saves
     ``buy - sell`` per kWh, so trading everything is optimal exactly when that is >= 0. Scalars
     give a float, arrays an array of the same shape."""
-    action = np.where(np.asarray(buy_aud_per_kwh) >= sell_aud_per_kwh, 1.0, -1.0)
-    return float(action) if action.ndim == 0 else action
+    action = _greedy_trade(buy_aud_per_kwh, sell_aud_per_kwh)
+    return float(action) if np.ndim(action) == 0 else action
 
 
 def grid_exchange_kw(net_kw: np.ndarray, trade_kw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -149,8 +357,7 @@ def grid_exchange_kw(net_kw: np.ndarray, trade_kw: np.ndarray) -> tuple[np.ndarr
     Returns:
         ``(import_kw, export_kw)`` per station, kW.
     """
-    residual = net_kw - trade_kw
-    return np.maximum(residual, 0.0), np.maximum(-residual, 0.0)
+    return _import_kw(net_kw, trade_kw), _export_kw(net_kw, trade_kw)
 
 
 def energy_cost_aud(
@@ -186,7 +393,7 @@ def voltage_violation_number(v_pu: np.ndarray, v_lower: float, v_upper: float) -
 
 def voltage_violation_amount(v_pu: np.ndarray, v_lower: float, v_upper: float) -> float:
     """VVA, eq. (15): ``sum_n max(0, v_n - V_upper) + max(0, V_lower - v_n)``, p.u."""
-    return float((np.maximum(v_pu - v_upper, 0.0) + np.maximum(v_lower - v_pu, 0.0)).sum())
+    return float(_violation_pu(v_pu, v_lower, v_upper).sum())
 
 
 def safety_cost(vvn: float, vva: float, beta: float) -> float:
@@ -243,8 +450,7 @@ def deadline_power_kw(
     """
     p_v2g, p_must, p_fast = deadline_anchors_kw(e_kwh, e_target_kwh, steps_left, lower_kw, upper_kw, charge_kw,
                                                 eta_ch, eta_dis, dt_h)
-    p = np.where(action >= 0.0, p_must + action * (p_fast - p_must), p_must + action * (p_must - p_v2g))
-    return p, p_must
+    return _deadline_mapped_kw(action, p_v2g, p_must, p_fast), p_must
 
 
 def deadline_anchors_kw(
@@ -261,14 +467,10 @@ def deadline_anchors_kw(
     """The three anchor powers of :func:`deadline_power_kw`, kW, each ``(n_ch,)``: ``(p_v2g,
     p_must, p_fast)`` (its ``a = -1``, ``0`` and ``+1``), ``lower_kw <= p_v2g <= p_must <= p_fast
     <= upper_kw``. Arguments as :func:`deadline_power_kw`."""
-    later_kwh = (steps_left - 1) * charge_kw * eta_ch * dt_h
-    slack_kwh = later_kwh + e_kwh - e_target_kwh  # > 0: energy that may be given away (V2G)
-    p_must = np.clip(-slack_kwh / (eta_ch * dt_h), 0.0, None)
-    p_v2g = np.where(slack_kwh > 0, -slack_kwh * eta_dis / dt_h, p_must)
-    p_fast = np.maximum(e_target_kwh - e_kwh, 0.0) / (eta_ch * dt_h)
-    p_must = np.minimum(np.maximum(p_must, lower_kw), upper_kw)
-    p_v2g = np.minimum(np.maximum(p_v2g, lower_kw), p_must)
-    p_fast = np.minimum(np.maximum(p_fast, p_must), upper_kw)
+    slack_kwh = _deadline_slack_kwh(e_kwh, e_target_kwh, steps_left, charge_kw, eta_ch, dt_h)
+    p_must = _must_power_kw(slack_kwh, eta_ch, lower_kw, upper_kw, dt_h)
+    p_v2g = _v2g_power_kw(slack_kwh, eta_ch, eta_dis, lower_kw, p_must, dt_h)
+    p_fast = _fast_power_kw(e_kwh, e_target_kwh, eta_ch, p_must, upper_kw, dt_h)
     return p_v2g, p_must, p_fast
 
 
@@ -332,3 +534,11 @@ def store_coordinate(p_kw: np.ndarray, p_v2g: np.ndarray, p_must: np.ndarray, p_
     mid = -0.5 * np.divide(p_fast - p, p_fast - p_must, out=np.zeros_like(p), where=p_fast > p_must)
     low = -0.5 - 0.5 * np.divide(p_must - p, p_must - p_v2g, out=np.zeros_like(p), where=p_must > p_v2g)
     return np.where(p >= p_fast, up, np.where(p >= p_must, mid, low))
+
+
+def laxity(steps_left: np.ndarray, gap_kwh: np.ndarray, inv_full_step_kwh: np.ndarray,
+           inv_n_steps: float) -> np.ndarray:
+    """The extended observation's laxity per charger (:func:`laxity_fraction` element-wise):
+    ``steps_left`` (``(n_ch,)``), ``gap_kwh = E^dem - E`` (kWh), ``inv_full_step_kwh = A / (P^ch
+    eta^ch dt)`` (1/kWh, 0 without an EV) and ``1 / n_steps``; values in ``[-1, 1]``."""
+    return _laxity_fraction(steps_left, gap_kwh, inv_full_step_kwh, inv_n_steps)

@@ -10,6 +10,23 @@ import gymnasium as gym
 import numpy as np
 
 
+def energy_credit(reward: float, stored_kwh: float, price_aud_per_kwh: float,
+                  info: dict[str, Any]) -> tuple[float, dict[str, Any]]:
+    """The energy credit, the one definition that :class:`EnergyCreditReward` and the batched env's
+    ``BatchedRewardShaping`` apply: ``(reward + kappa^ref x stored_kwh, new info entries)``, AUD.
+    The entries are ``raw_reward`` (kept from ``info`` when an inner wrapper set it, else
+    ``reward``) and ``energy_credit_aud``."""
+    credit = price_aud_per_kwh * stored_kwh
+    return float(reward) + credit, {"raw_reward": float(info.get("raw_reward", reward)), "energy_credit_aud": credit}
+
+
+def cost_penalty(reward: float, cost: float, mu: float, info: dict[str, Any]) -> tuple[float, dict[str, Any]]:
+    """The penalty baselines' reward, the one definition that :class:`evsafe.algos.CostPenaltyReward`
+    and ``BatchedRewardShaping`` apply: ``(reward - mu x cost, new info entries)`` with
+    ``raw_reward`` kept from ``info`` when an inner wrapper set it, else ``reward``."""
+    return float(reward) - mu * float(cost), {"raw_reward": float(info.get("raw_reward", reward))}
+
+
 class EnergyCreditReward(gym.Wrapper):
     """Reward ``r_t + kappa^ref * sum_i (E_{i,t} - E_{i,t-1})``: each kWh stored in (taken out
     of) a battery is credited (debited) at a reference price ``kappa^ref`` in AUD/kWh.
@@ -63,6 +80,5 @@ class EnergyCreditReward(gym.Wrapper):
             stored_kwh = float(np.sum(np.minimum(e_after, target) - np.minimum(e_before, target)))
         else:
             stored_kwh = float(np.sum(info["battery_delta_kwh"]))
-        credit = self.price_aud_per_kwh * stored_kwh
-        info = dict(info, raw_reward=float(info.get("raw_reward", reward)), energy_credit_aud=credit)
-        return obs, float(reward) + credit, terminated, truncated, info
+        reward, entries = energy_credit(reward, stored_kwh, self.price_aud_per_kwh, info)
+        return obs, reward, terminated, truncated, dict(info, **entries)
