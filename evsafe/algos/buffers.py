@@ -102,13 +102,39 @@ def read_costs(
 
 class _CostColumn:
     """Mixin for SB3 replay buffers: a ``costs`` array beside ``rewards``, filled from ``infos``
-    before SB3's ``add()`` advances ``pos`` (so a missing cost leaves the buffer untouched)."""
+    before SB3's ``add()`` advances ``pos`` (so a missing cost leaves the buffer untouched).
+    Its ``__init__`` is SB3's buffer signature plus ``cost_key``; keyword arguments SB3 would
+    accept but the cost column cannot honour are refused by name."""
 
     cost_key: str
     costs: np.ndarray
     buffer_size: int
     n_envs: int
     pos: int
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        cost_key: str = DEFAULT_COST_KEY,
+        **kwargs: Any,
+    ):
+        _refuse_unsupported(kwargs, type(self).__name__)
+        super().__init__(  # type: ignore[call-arg]
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=optimize_memory_usage,
+            handle_timeout_termination=handle_timeout_termination,
+        )
+        self._init_costs(cost_key)
 
     def _init_costs(self, cost_key: str) -> None:
         self.cost_key = cost_key
@@ -135,30 +161,6 @@ class CostReplayBuffer(_CostColumn, ReplayBuffer):
 
     costs: np.ndarray
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Space,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-        cost_key: str = DEFAULT_COST_KEY,
-        **kwargs: Any,
-    ):
-        _refuse_unsupported(kwargs, type(self).__name__)
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=n_envs,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self._init_costs(cost_key)
-
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> CostReplayBufferSamples:
         # Same assembly as SB3's ReplayBuffer._get_samples, restated so that the env index
         # drawn for each sample is also used for its cost (SB3 draws it inside the method).
@@ -184,30 +186,6 @@ class CostDictReplayBuffer(_CostColumn, DictReplayBuffer):
     """Dict-observation variant of :class:`CostReplayBuffer` (same parameters, same ``cost_key``)."""
 
     costs: np.ndarray
-
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Dict,
-        action_space: spaces.Space,
-        device: th.device | str = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-        cost_key: str = DEFAULT_COST_KEY,
-        **kwargs: Any,
-    ):
-        _refuse_unsupported(kwargs, type(self).__name__)
-        super().__init__(
-            buffer_size,
-            observation_space,
-            action_space,
-            device=device,
-            n_envs=n_envs,
-            optimize_memory_usage=optimize_memory_usage,
-            handle_timeout_termination=handle_timeout_termination,
-        )
-        self._init_costs(cost_key)
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: VecNormalize | None = None
@@ -248,7 +226,7 @@ class CostNStepReplayBuffer(_CostColumn, NStepReplayBuffer):
     costs: np.ndarray
 
     def __init__(self, *args: Any, cost_key: str = DEFAULT_COST_KEY, **kwargs: Any):
-        super().__init__(*args, **kwargs)
+        NStepReplayBuffer.__init__(self, *args, **kwargs)  # SB3's signature (n_steps, gamma), not the mixin's
         self._init_costs(cost_key)
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> CostReplayBufferSamples:
