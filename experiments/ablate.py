@@ -68,6 +68,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "gamma_0.95": {"algos": {a: {"gamma": 0.95} for a in ("sac", "sacl", "ddpg")}},
     "n_steps_1": {"algos": {a: {"n_steps": 1} for a in ("sac", "sacl", "ddpg")}},
     "demos_oracle_lambda_lr_0.01": {"train": {"demonstrations": "oracle"}, "algos": {"sacl": {"lambda_lr": 0.01}}},
+    "residual_mpc": {"train": {"base": "mpc"}},
+    "residual_mpc_credit_0.14": {"train": {"base": "mpc", "energy_credit_aud_per_kwh": 0.14}},
+    "residual_mpc_credit_0": {"train": {"base": "mpc", "energy_credit_aud_per_kwh": 0.0}},
     "demos_oracle_warm": {"train": {"demonstrations": "oracle", "demo_critic_steps": 8000},
                           "algos": {a: {"learning_starts": 0} for a in ("sac", "sacl", "ddpg")}},
 }
