@@ -1,14 +1,17 @@
-"""A learning test that can fail: SAC with evsafe's training formulation, on two fixed days,
-ends cheaper than idle charging, than uncontrolled charging and than its own untrained policy.
+"""Learning tests that can fail, on two fixed days, fixed seeds, small networks:
 
-Fixed seed, small networks, about 30 s on one core. The formulation (action mode, observation,
-trading, reward credit, features extractor, n-step returns) is the built-in default of
-``ExperimentConfig``, so the test follows the defaults that ``evsafe train`` uses.
+* SAC with evsafe's training formulation ends cheaper than idle charging, than uncontrolled
+  charging and than its own untrained policy (about 30 s on one core). The formulation (action
+  mode, observation, trading, reward credit, features extractor, n-step returns) is the built-in
+  default of ``ExperimentConfig``, so the test follows the defaults that ``evsafe train`` uses.
+* Residual SAC on an MPC whose buy-price forecast is deliberately wrong ends cheaper than that
+  MPC (about 20 s on one core): the residual learner learns what its base misses.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from stable_baselines3 import SAC
 
@@ -17,7 +20,7 @@ from evsafe.algos import station_features_kwargs
 from evsafe.baselines import uncontrolled
 from evsafe.data import ScenarioSet
 from evsafe.envs import EnergyCreditReward, EVChargingGridEnv
-from evsafe.training.config import ExperimentConfig
+from evsafe.training.config import ExperimentConfig, with_overrides
 
 
 def test_sac_learns_to_beat_idle_uncontrolled_and_its_untrained_self():
@@ -44,3 +47,83 @@ def test_sac_learns_to_beat_idle_uncontrolled_and_its_untrained_self():
     assert trained["unfinished_kwh"] < 1e-6
     assert trained["cost_aud"] < idle and trained["cost_aud"] < unc
     assert trained["cost_aud"] < untrained - 1.0, (trained["cost_aud"], untrained)
+
+
+class _HalvedShiftedBuyForecast:
+    """The MPC's forecasts with a wrong buy price: half the day's price two hours earlier, so
+    the MPC waits for a cheap spell that comes two hours after it is really there and believes
+    every later hour cheaper than the hour it sees."""
+
+    def __init__(self):
+        from evsafe.baselines.mpc import TrainMeanForecaster
+
+        self.mean = TrainMeanForecaster()
+
+    def __call__(self, env, start, n):
+        forecast = self.mean(env, start, n)
+        return forecast._replace(buy_aud_per_kwh=0.5 * np.roll(env.scenario.buy_aud_per_kwh, 2)[start:start + n])
+
+
+def _wrong_forecast_days():
+    from evsafe.data import EVSessions, Scenario
+    from evsafe.grid import StationSpec
+    from tests.helpers import hand_sessions
+
+    hours = np.arange(24)
+    buy = np.where((hours >= 9) & (hours < 13), 0.08, np.where((hours >= 17) & (hours < 21), 0.45, 0.30))
+    sun = np.clip(np.sin((hours + 0.5 - 6.0) / 12.0 * np.pi), 0.0, None)
+
+    def day(name, rows, load):
+        mult = load * (0.6 + 0.4 * np.sin(np.clip(hours - 6, 0, None) / 18.0 * np.pi))
+        sell = np.full(24, 0.05)
+        return Scenario(name, 1.0, buy, sell, 0.5 * (buy + sell), np.outer(sun, [13.0, 10.0]), mult,
+                        hand_sessions(rows), EVSessions.empty())
+
+    # EVs that stay through the cheap morning spell; every target reachable at full power
+    rows_a = [(0, 0, 7, 18, 10.0, 50.0), (0, 1, 8, 20, 15.0, 52.0), (0, 2, 6, 16, 12.0, 45.0),
+              (1, 0, 8, 19, 15.0, 50.0), (1, 1, 7, 22, 20.0, 50.0)]
+    rows_b = [(0, 0, 8, 17, 20.0, 50.0), (0, 1, 6, 18, 10.0, 40.0), (0, 2, 9, 21, 12.0, 44.0),
+              (1, 0, 7, 16, 15.0, 40.0), (1, 1, 8, 20, 12.0, 45.0)]
+    stations = (StationSpec(bus=17, n_chargers=3, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),
+                StationSpec(bus=32, n_chargers=2, charge_kw=11.0, discharge_kw=11.0, pv_kwp=10.0))
+    # the same two days train and are evaluated (as copies: a scenario set keeps its splits disjoint)
+    return ScenarioSet(train=(day("a", rows_a, 0.5), day("b", rows_b, 0.55)),
+                       test=(day("a-eval", rows_a, 0.5), day("b-eval", rows_b, 0.55)),
+                       stations=stations, dt_h=1.0, source="hand-built")
+
+
+def test_residual_sac_learns_what_a_wrongly_informed_mpc_misses():
+    from stable_baselines3.common.monitor import Monitor
+
+    from evsafe.algos import CostPenaltyReward
+    from evsafe.algos.callbacks import ActorWarmup
+    from evsafe.baselines import mpc
+    from evsafe.envs import ResidualAction
+    from evsafe.training.run import build_model
+
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    scenarios = _wrong_forecast_days()
+    fields = dict(action_mode="power", action_granularity="charger", trading="agent", observation="extended",
+                  voltage_model="lindistflow")
+    # the built-in residual formulation (evsafe.training.run.make_env with train.base: mpc):
+    # ResidualAction at the built-in scale, the energy credit capped at the targets, SAC's penalty
+    config = with_overrides(ExperimentConfig(), algo="sac", seed=0, train={"base": "mpc"},
+                            algo_params={"sac": {"learning_starts": 48, "batch_size": 64, "net_arch": [64, 64]}})
+
+    def residual_env():
+        return ResidualAction(EVChargingGridEnv(scenarios=scenarios, **fields), mpc(forecaster=_HalvedShiftedBuyForecast()),
+                              scale=config.train.residual_scale)
+
+    train_env = EnergyCreditReward(Monitor(residual_env()), config.train.energy_credit_aud_per_kwh, cap_at_target=True)
+    train_env = CostPenaltyReward(train_env, mu=float(config.algo_params()["cost_penalty_mu"]))
+    model = build_model(config, train_env, tensorboard_log=None)
+    eval_env = residual_env()
+    base = evaluate(mpc(forecaster=_HalvedShiftedBuyForecast()), env=EVChargingGridEnv(scenarios=scenarios, **fields)).totals
+    informed = evaluate(mpc(), env=EVChargingGridEnv(scenarios=scenarios, **fields)).totals["cost_aud"]
+    assert base["cost_aud"] > informed + 20.0  # the wrong forecast does cost the MPC (73.8 against 10.6 AUD)
+    assert evaluate(model, env=eval_env).totals["cost_aud"] == pytest.approx(base["cost_aud"], abs=0.005)  # starts as its base
+    model.learn(60 * 24, callback=ActorWarmup(10 * 24))  # 60 days, the actor held for the first 10
+    trained = evaluate(model, env=eval_env).totals
+    assert trained["unfinished_kwh"] < 1e-6
+    assert trained["cost_aud"] < base["cost_aud"] - 5.0, (trained["cost_aud"], base["cost_aud"])
