@@ -23,6 +23,7 @@ from evsafe.envs import EnergyCreditReward, EVChargingGridEnv
 from evsafe.training.config import ExperimentConfig, with_overrides
 
 
+@pytest.mark.slow
 def test_sac_learns_to_beat_idle_uncontrolled_and_its_untrained_self():
     torch.manual_seed(0)
     torch.set_num_threads(1)
@@ -92,6 +93,7 @@ def _wrong_forecast_days():
                        stations=stations, dt_h=1.0, source="hand-built")
 
 
+@pytest.mark.slow
 def test_residual_sac_learns_what_a_wrongly_informed_mpc_misses():
     from stable_baselines3.common.monitor import Monitor
 
