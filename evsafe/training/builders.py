@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from evsafe.baselines import reference_policy
+from evsafe.baselines.mpc_tuning import MPCTuning
 from evsafe.data import ScenarioSet
 from evsafe.envs.residual import BaseActionCache, ResidualAction
 from evsafe.training.config import ExperimentConfig, algo_class, load_config
@@ -68,10 +69,12 @@ def system_env_config(config: ExperimentConfig, **overrides: Any):
 def wrap_residual(env: Any, config: ExperimentConfig, cache: Any = None):
     """``env`` behind :class:`~evsafe.envs.ResidualAction` on the base ``train.base`` (``train.base_mode``;
     ``cache``: a shared :class:`~evsafe.envs.BaseActionCache`, default a new one on
-    ``train.base_cache_dir``), or ``env`` itself without a base."""
+    ``train.base_cache_dir``), behind :class:`~evsafe.baselines.mpc_tuning.MPCTuning` for
+    ``train.base_route: mpc_tuning``, or ``env`` itself without a base."""
     if config.train.base == "none":
         return env
-
+    if config.train.base_route == "mpc_tuning":  # the learner tunes the MPC, which acts live
+        return MPCTuning(env, reference_policy("mpc"))
     if cache is None:
         cache = BaseActionCache(config.train.base_cache_dir)
 

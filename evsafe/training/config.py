@@ -278,6 +278,12 @@ class TrainConfig:
         base_mode: where the base acts, ``"shadow"`` (default: in a copy of the day with its own
             actions, computed once per day) or ``"live"`` (on the corrected state, every step);
             :data:`evsafe.envs.residual.BASE_MODES`.
+        base_route: how the learner uses its base: ``"correction"`` (default: one bounded
+            correction per station on top of the base's charger powers,
+            :class:`evsafe.envs.ResidualAction`) or ``"mpc_tuning"`` (``train.base: mpc`` only: each
+            step the learner sets the MPC's voltage margin and a correction of its buy-price forecast,
+            and the MPC acts on the real state, :class:`evsafe.baselines.mpc_tuning.MPCTuning`;
+            ``base_mode`` and ``residual_scale`` do not apply); :data:`BASE_ROUTES`.
         residual_scale: how far a correction of 1 moves a charger's power from the base's towards
             the end of its deadline-feasible interval, in ``(0, 1]``
             (:class:`evsafe.envs.ResidualAction`'s ``scale``; docs/tuning.md).
@@ -306,6 +312,7 @@ class TrainConfig:
     vec_env: str = "auto"
     base: str = "none"
     base_mode: str = "shadow"
+    base_route: str = "correction"
     residual_scale: float = 0.3
     residual_actor_warmup_days: int = 40
     base_cache_dir: str | None = None
@@ -317,6 +324,8 @@ FEATURES = ("flat", "station_pooling", "station_summary", "charger_shared")
 VEC_ENVS = ("dummy", "batched", "auto")
 #: ``train.base`` values: no base, or the reference policy a residual learner corrects.
 RESIDUAL_BASES = ("none", "mpc", "rule_based", "uncontrolled")
+#: ``train.base_route`` values: correct the base's powers, or (MPC only) tune the MPC.
+BASE_ROUTES = ("correction", "mpc_tuning")
 
 
 def _default_env():
@@ -396,6 +405,11 @@ class ExperimentConfig:
 
         if self.train.base_mode not in BASE_MODES:
             raise ValueError(f"train.base_mode must be one of {BASE_MODES}, got {self.train.base_mode!r}")
+        if self.train.base_route not in BASE_ROUTES:
+            raise ValueError(f"train.base_route must be one of {BASE_ROUTES}, got {self.train.base_route!r}")
+        if self.train.base_route == "mpc_tuning" and self.train.base != "mpc":
+            raise ValueError(f"train.base_route 'mpc_tuning' tunes the MPC: it needs train.base 'mpc', "
+                             f"got {self.train.base!r}")
         scale = self.train.residual_scale
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0.0 < scale <= 1.0:
             raise ValueError(f"train.residual_scale must be a number in (0, 1], got {scale!r}")
