@@ -266,7 +266,8 @@ def base_cache_specs(specs: list[RunSpec], n_shards: int) -> list[BaseCacheSpec]
     """``n_shards`` shards filling the shadow base cache of the residual runs among ``specs``
     (none without a residual run in ``"shadow"`` base mode). The residual runs of a sweep share one base and one cache, so
     the first one's config stands for all."""
-    residual = [spec for spec in specs if spec.base != "none" and spec.config["train"]["base_mode"] == "shadow"]
+    residual = [spec for spec in specs if spec.base != "none" and spec.config["train"]["base_mode"] == "shadow"
+                and spec.config["train"].get("base_route", "correction") == "correction"]
     if not residual:
         return []
     return [BaseCacheSpec(residual[0].config, shard, n_shards) for shard in range(n_shards)]

@@ -240,3 +240,43 @@ def test_store_coordinate_inverts_the_store_mapping():
     np.testing.assert_array_equal(physics.store_coordinate(np.stack([v2g, must, fast, full]), v2g, must, fast, full),
                                   np.repeat([[-1.0], [-0.5], [0.0], [1.0]], 200, axis=1))
     assert physics.store_coordinate(np.array([99.0]), v2g[:1], must[:1], fast[:1], full[:1])[0] == 1.0
+
+
+# ------------------------------------------------------------------ the second route: the learner tunes the MPC
+
+@pytest.mark.parametrize("algo", ["sacl", "sac", "ddpg"])
+def test_untrained_mpc_tuning_policy_is_the_mpc_to_the_cent(algo):
+    from evsafe.baselines.mpc_tuning import MPCTuning
+
+    scenarios = _scenarios()
+    reference = evaluate(mpc(), env=_power_env(scenarios)).days
+    env = MPCTuning(_power_env(scenarios))
+    config = with_overrides(_config(algo, "mpc"), train={"base_route": "mpc_tuning"})
+    tuned = evaluate(build_model(config, env, tensorboard_log=None), env=env).days
+    np.testing.assert_allclose(tuned["cost_aud"], reference["cost_aud"], rtol=0, atol=0.005)
+    np.testing.assert_array_equal(tuned["vvn"], reference["vvn"])
+
+
+def test_mpc_tuning_sets_the_margin_and_the_buy_price_correction():
+    from evsafe.baselines.mpc_tuning import MPCTuning
+
+    env = MPCTuning(_power_env(), max_margin_pu=0.01, max_price_bias_aud_per_kwh=0.05)
+    assert env.parameters(np.array([0.5, -0.4])) == pytest.approx((0.005, -0.02))
+    assert env.parameters(np.array([-1.0, 0.0])) == (0.0, 0.0)  # a_0 <= 0: the MPC's own margin
+    env.reset(seed=0, options={"split": "test", "day": 0})
+    _, _, _, _, info = env.step(np.array([1.5, 0.2], dtype=np.float32))  # outside the box: clipped, reported
+    assert info["mpc_margin_pu"] == pytest.approx(0.01) and info["mpc_buy_bias_aud_per_kwh"] == pytest.approx(0.01)
+    assert info["tuning_action_clipped"] == pytest.approx(0.5)
+    # the full margin keeps the MPC further from the limits: no more violations, at a cost
+    tight = evaluate(lambda obs: np.array([1.0, 0.0], dtype=np.float32), env=MPCTuning(_power_env())).totals
+    own = evaluate(mpc(), env=_power_env()).totals
+    assert tight["vvn"] <= own["vvn"] and tight["cost_aud"] >= own["cost_aud"] - 1e-6
+    assert tight["unfinished_kwh"] <= 1e-6
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="max_margin_pu"):
+        MPCTuning(_power_env(), max_margin_pu=0.2)
+    with pytest.raises(ValueError, match="needs train.base 'mpc'"):
+        with_overrides(ExperimentConfig(), train={"base": "rule_based", "base_route": "mpc_tuning"})
+    with pytest.raises(ValueError, match="train.base_route must be one of"):
+        with_overrides(ExperimentConfig(), train={"base": "mpc", "base_route": "tune"})

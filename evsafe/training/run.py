@@ -142,8 +142,9 @@ def fill_base_cache(config: ExperimentConfig, shard: int = 0, n_shards: int = 1)
     days of the full set. With ``n_shards > 1`` only every ``n_shards``-th day from ``shard`` on, so
     that several processes can fill one cache folder. Returns the days played or found."""
 
-    if config.train.base == "none" or config.train.base_mode != "shadow":
-        raise ValueError("fill_base_cache: needs train.base set and train.base_mode 'shadow'")
+    if config.train.base == "none" or config.train.base_mode != "shadow" or config.train.base_route != "correction":
+        raise ValueError("fill_base_cache: needs train.base set, train.base_mode 'shadow' and train.base_route "
+                         "'correction'")
     cache = base_action_cache(config)
     carved = build_scenarios(config)
     sets = [(carved, "train"), (carved, "test")]
