@@ -41,6 +41,7 @@ from evsafe.grid.network import NETWORK_NAMES
 from evsafe.grid.voltage import TRAINING_VOLTAGE_MODELS, VOLTAGE_MODELS
 from evsafe.training.config import (
     ALGOS,
+    BASE_ROUTES,
     RESIDUAL_BASES,
     ExperimentConfig,
     load_config,
@@ -81,6 +82,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--base", choices=RESIDUAL_BASES,
                    help="train a residual learner on this reference policy (train.base: one correction per station "
                         "on the base's charger powers, the untrained policy is the base; default: the config's, none)")
+    p.add_argument("--base-route", choices=BASE_ROUTES,
+                   help="with --base mpc: correction (the config's default) or mpc_tuning (train.base_route: the "
+                        "learner sets the MPC's voltage margin and buy-price forecast correction each step)")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue an interrupted run from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
@@ -181,7 +185,8 @@ def _config(args: argparse.Namespace) -> ExperimentConfig:
         safety_filter=({} if getattr(args, "safety_filter", None) is None else {"enabled": bool(args.safety_filter)}),
         env=({} if getattr(args, "network", None) is None else {"network": args.network}),
         train={**({} if getattr(args, "n_envs", None) is None else {"n_envs": args.n_envs}),
-               **({} if getattr(args, "base", None) is None else {"base": args.base})},
+               **({} if getattr(args, "base", None) is None else {"base": args.base}),
+               **({} if getattr(args, "base_route", None) is None else {"base_route": args.base_route})},
         source=args.config or "command line")
 
 
