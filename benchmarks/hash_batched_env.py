@@ -58,14 +58,23 @@ CONFIGS = {
 REFERENCE_STEPS = {name: (60 if name == "ac" else 120) for name in CONFIGS}
 
 
+#: CPU features by which OpenBLAS picks its kernels (a CPU model name alone, e.g. "AMD EPYC", may
+#: cover several generations)
+BLAS_CPU_FLAGS = ("avx", "avx2", "fma", "avx512f", "avx512vl", "avx512bw", "avx512_bf16", "amx_tile")
+
+
 def machine_stamp() -> str:
-    """CPU model, numpy version and BLAS: where these match, the batched env's bits should too."""
+    """CPU model and its vector features, numpy version and BLAS: where these match, the batched
+    env's bits should too."""
     cpu = platform.processor() or platform.machine()
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        for line in lines:
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
+        flags = next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), [])
+        cpu += " [" + " ".join(f for f in BLAS_CPU_FLAGS if f in flags) + "]"
     except OSError:
         pass
     try:

@@ -8,8 +8,8 @@ rewards, safety costs and observations, recorded with
 ``python -m benchmarks.hash_batched_env --write tests/data/batched_env_reference.json``.
 
 A change to the physics, the kernels, the schedule or the scenarios shows here: the sums must
-agree to 1e-9 on any machine; the hash must agree exactly where the machine stamp (CPU model,
-numpy, BLAS) is the recorded one. Elsewhere BLAS may choose other kernels for the LinDistFlow
+agree to 1e-9 on any machine; the hash must agree exactly where the machine stamp (CPU model and
+its vector flags, numpy, BLAS) is the recorded one. Elsewhere BLAS may choose other kernels for the LinDistFlow
 product, whose last bits then differ; the test says so in a warning instead of failing. A change
 that is meant to move the numbers re-records the file in the same commit.
 """
