@@ -72,11 +72,17 @@ def convergence_curves(runs: pd.DataFrame, beta: float, root: Path) -> dict[str,
     return curves
 
 
+def learner_row(algo: str, base: str = "none") -> str:
+    """A learner's name in Table I and its key in the figures: ``sacl``, or ``sacl (residual on
+    mpc)`` for a residual learner."""
+    return algo if base == "none" else f"{algo} (residual on {base})"
+
+
 def _by_learner(runs: pd.DataFrame):
-    """``(key, runs)`` per learner: the algorithm, and for a residual learner (``base`` other than
-    ``"none"``) ``"<algo> (residual on <base>)"``, in the order the runs come."""
+    """``(key, runs)`` per learner (:func:`learner_row` of its algorithm and ``base``), in the order
+    the runs come."""
     base = runs["base"].fillna("none") if "base" in runs else pd.Series("none", index=runs.index)
-    keys = [a if b == "none" else f"{a} (residual on {b})" for a, b in zip(runs["algo"], base, strict=True)]
+    keys = [learner_row(a, b) for a, b in zip(runs["algo"], base, strict=True)]
     return runs.groupby(pd.Series(keys, index=runs.index, name="learner"), sort=False)
 
 

@@ -54,6 +54,7 @@ import torch
 from evsafe import atomic
 from evsafe.data.scenario_set import DEFAULT_N_DAYS
 from evsafe.evaluation import evaluate, make_eval_env
+from evsafe.figures import learner_row as learner_label
 from evsafe.figures import make_figures
 from evsafe.sweep import map_runs
 from evsafe.training.builders import build_scenarios, load_model, reference_env_config
@@ -174,11 +175,6 @@ def run_name(algo: str, seed: int, beta: float, safety_filter: bool = False, bas
     when trained behind the safety filter, ``..._residual_mpc`` for a residual learner on the MPC)."""
     return (f"{algo}_seed{seed}_beta{beta:g}" + ("_filter" if safety_filter else "")
             + ("" if base == "none" else f"_residual_{base}"))
-
-
-def learner_label(algo: str, base: str = "none") -> str:
-    """A learner's row in Table I: ``sacl``, or ``sacl (residual on mpc)`` for a residual learner."""
-    return algo if base == "none" else f"{algo} (residual on {base})"
 
 
 def sweep_specs(base: ExperimentConfig, n_seeds: int, beta_sweep: bool, out_dir: Path,

@@ -1,10 +1,12 @@
-"""Helpers shared by the test modules: hand-built days, a day's rollout, the tiny experiment config."""
+"""Helpers shared by the test modules: hand-built days (96 quarter-hours, or 24 hours on two stations), a
+day's rollout, the tiny experiment config."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from evsafe.data import EVSessions, Scenario
+from evsafe.grid import StationSpec
 
 #: Steps of a hand-built day and their length (hours).
 N = 96
@@ -58,6 +60,23 @@ def hand_scenario(name: str = "hand", base: float = 0.5) -> Scenario:
         eta_dis=[0.95, 0.95, 0.85, 0.95, 0.95, 0.95, 0.95],
     )
     return Scenario(name, DT, buy, sell, (buy + sell) / 2, pv, mult, sessions, EVSessions.empty())
+
+
+#: Two stations of a small hand-built hourly layout (on the default network's buses 17 and 32).
+HOURLY_STATIONS = (StationSpec(bus=17, n_chargers=3, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),
+                   StationSpec(bus=32, n_chargers=2, charge_kw=11.0, discharge_kw=11.0, pv_kwp=10.0))
+
+
+def hourly_day(name: str, rows, buy: np.ndarray, sell: np.ndarray, load: float = 0.5) -> Scenario:
+    """A 24-step day of one-hour steps on :data:`HOURLY_STATIONS`: the buy and sell prices given
+    (AUD/kWh, ``(24,)``), a PV bell per station (13 and 10 kW peak), a base-load multiplier rising
+    from ``0.6 load`` in the morning to ``load`` in the afternoon, and the EVs of ``rows``
+    (:func:`hand_sessions`); the trading price is the midpoint."""
+    hours = np.arange(24)
+    sun = np.clip(np.sin((hours + 0.5 - 6.0) / 12.0 * np.pi), 0.0, None)
+    mult = load * (0.6 + 0.4 * np.sin(np.clip(hours - 6, 0, None) / 18.0 * np.pi))
+    return Scenario(name, 1.0, buy, sell, 0.5 * (buy + sell), np.outer(sun, [13.0, 10.0]), mult, hand_sessions(rows),
+                    EVSessions.empty())
 
 
 def run_day(env, actions, options=None, seed=0):

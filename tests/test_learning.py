@@ -21,6 +21,7 @@ from evsafe.baselines import uncontrolled
 from evsafe.data import ScenarioSet
 from evsafe.envs import EnergyCreditReward, EVChargingGridEnv
 from evsafe.training.config import ExperimentConfig, with_overrides
+from tests.helpers import HOURLY_STATIONS, hourly_day
 
 
 @pytest.mark.slow
@@ -66,31 +67,18 @@ class _HalvedShiftedBuyForecast:
 
 
 def _wrong_forecast_days():
-    from evsafe.data import EVSessions, Scenario
-    from evsafe.grid import StationSpec
-    from tests.helpers import hand_sessions
-
     hours = np.arange(24)
     buy = np.where((hours >= 9) & (hours < 13), 0.08, np.where((hours >= 17) & (hours < 21), 0.45, 0.30))
-    sun = np.clip(np.sin((hours + 0.5 - 6.0) / 12.0 * np.pi), 0.0, None)
-
-    def day(name, rows, load):
-        mult = load * (0.6 + 0.4 * np.sin(np.clip(hours - 6, 0, None) / 18.0 * np.pi))
-        sell = np.full(24, 0.05)
-        return Scenario(name, 1.0, buy, sell, 0.5 * (buy + sell), np.outer(sun, [13.0, 10.0]), mult,
-                        hand_sessions(rows), EVSessions.empty())
-
+    sell = np.full(24, 0.05)
     # EVs that stay through the cheap morning spell; every target reachable at full power
     rows_a = [(0, 0, 7, 18, 10.0, 50.0), (0, 1, 8, 20, 15.0, 52.0), (0, 2, 6, 16, 12.0, 45.0),
               (1, 0, 8, 19, 15.0, 50.0), (1, 1, 7, 22, 20.0, 50.0)]
     rows_b = [(0, 0, 8, 17, 20.0, 50.0), (0, 1, 6, 18, 10.0, 40.0), (0, 2, 9, 21, 12.0, 44.0),
               (1, 0, 7, 16, 15.0, 40.0), (1, 1, 8, 20, 12.0, 45.0)]
-    stations = (StationSpec(bus=17, n_chargers=3, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),
-                StationSpec(bus=32, n_chargers=2, charge_kw=11.0, discharge_kw=11.0, pv_kwp=10.0))
     # the same two days train and are evaluated (as copies: a scenario set keeps its splits disjoint)
-    return ScenarioSet(train=(day("a", rows_a, 0.5), day("b", rows_b, 0.55)),
-                       test=(day("a-eval", rows_a, 0.5), day("b-eval", rows_b, 0.55)),
-                       stations=stations, dt_h=1.0, source="hand-built")
+    return ScenarioSet(train=(hourly_day("a", rows_a, buy, sell, 0.5), hourly_day("b", rows_b, buy, sell, 0.55)),
+                       test=(hourly_day("a-eval", rows_a, buy, sell, 0.5), hourly_day("b-eval", rows_b, buy, sell, 0.55)),
+                       stations=HOURLY_STATIONS, dt_h=1.0, source="hand-built")
 
 
 @pytest.mark.slow

@@ -11,30 +11,24 @@ import numpy as np
 import pytest
 
 from evsafe.baselines import mpc, rule_based, uncontrolled
-from evsafe.data import EVSessions, Scenario
+from evsafe.data import Scenario
 from evsafe.data.scenario_set import ScenarioSet
 from evsafe.envs import BaseActionCache, EVChargingGridEnv, ResidualAction
 from evsafe.evaluation import evaluate
-from evsafe.grid import StationSpec
 from evsafe.training.config import ExperimentConfig, with_overrides
 from evsafe.training.run import build_model
-from tests.helpers import hand_sessions
+from tests.helpers import HOURLY_STATIONS, hourly_day
 
 N, DT = 24, 1.0
-STATIONS = (StationSpec(bus=17, n_chargers=3, charge_kw=22.0, discharge_kw=22.0, pv_kwp=13.0),
-            StationSpec(bus=32, n_chargers=2, charge_kw=11.0, discharge_kw=11.0, pv_kwp=10.0))
+STATIONS = HOURLY_STATIONS
 HOURS = np.arange(N)
 BUY = np.where((HOURS >= 17) & (HOURS < 21), 0.40, np.where((HOURS >= 9) & (HOURS < 17), 0.22, 0.15))
-SUN = np.clip(np.sin((HOURS + 0.5 - 6.0) / 12.0 * np.pi), 0.0, None)
 POWER_ENV = dict(action_mode="power", action_granularity="charger", trading="agent", observation="extended",
                  voltage_model="ac")
 
 
 def _day(name: str, rows, sell_level: float = 0.05, load: float = 0.5) -> Scenario:
-    sell = np.full(N, sell_level) + 0.03 * np.cos(HOURS / N * 2 * np.pi)
-    mult = load * (0.6 + 0.4 * np.sin(np.clip(HOURS - 6, 0, None) / 18.0 * np.pi))
-    return Scenario(name, DT, BUY, sell, 0.5 * (BUY + sell), np.outer(SUN, [13.0, 10.0]), mult, hand_sessions(rows),
-                    EVSessions.empty())
+    return hourly_day(name, rows, BUY, np.full(N, sell_level) + 0.03 * np.cos(HOURS / N * 2 * np.pi), load)
 
 
 # every target is reachable at full power during the stay (feasible days)
