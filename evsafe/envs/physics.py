@@ -14,7 +14,7 @@ the trading split, the grid exchange, the laxity observation) are written once, 
 scalar functions compiled by numba (``@formula``). The numba kernels of the batched env
 (``evsafe.envs.batched_kernels``) call them inline; the array functions of this module apply
 them element-wise through float64 numpy ufuncs compiled from the same source
-(:func:`elementwise`), so the single env and the kernels perform the same floating-point
+(:class:`elementwise`, built on first use), so the single env and the kernels perform the same floating-point
 operations by construction. :func:`maximum` / :func:`minimum` are ``np.maximum`` /
 ``np.minimum`` exactly (NaN from either side, ``b`` on a tie: the sign of a zero is numpy's).
 Numba compiles without ``fastmath``: nothing is re-associated or fused.
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import types
 from collections.abc import Callable
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -34,15 +35,29 @@ def formula(fn: Callable) -> Callable:
     return nb.njit(cache=True, inline="always")(fn)
 
 
-def elementwise(scalar: Callable, n_args: int) -> np.ufunc:
+class elementwise:  # noqa: N801 - used like a function that makes a ufunc
     """The float64 numpy ufunc of a :func:`formula` with ``n_args`` arguments (broadcasting, any
-    shapes; other dtypes are cast to float64). Compiled from a copy of the formula's Python
-    function under the name ``<name>_ufunc``, so its on-disk cache never collides with the
-    kernels' compilation of the formula itself."""
-    fn = scalar.py_func
-    copy = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_ufunc", fn.__defaults__, fn.__closure__)
-    copy.__qualname__ = fn.__qualname__ + "_ufunc"
-    return nb.vectorize([nb.float64(*([nb.float64] * n_args))], cache=True)(copy).ufunc
+    shapes; other dtypes are cast to float64), built on its first call: loading a ufunc from
+    numba's cache takes about 60 ms, so the module's ufuncs are not built at import (a process
+    that never steps a single env, e.g. one that trains on the batched env, never builds them).
+    Compiled from a copy of the formula's Python function under the name ``<name>_ufunc``, so its
+    on-disk cache never collides with the kernels' compilation of the formula itself."""
+
+    __slots__ = ("_n_args", "_scalar", "_ufunc")
+
+    def __init__(self, scalar: Callable, n_args: int) -> None:
+        self._scalar, self._n_args = scalar, n_args
+        self._ufunc: np.ufunc | None = None
+
+    def __call__(self, *args: Any) -> Any:
+        ufunc = self._ufunc
+        if ufunc is None:
+            fn = self._scalar.py_func
+            copy = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_ufunc", fn.__defaults__,
+                                      fn.__closure__)
+            copy.__qualname__ = fn.__qualname__ + "_ufunc"
+            ufunc = self._ufunc = nb.vectorize([nb.float64(*([nb.float64] * self._n_args))], cache=True)(copy).ufunc
+        return ufunc(*args)
 
 
 @formula
